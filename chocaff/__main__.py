@@ -1,0 +1,3 @@
+from chocaff.cli import main
+
+main()

@@ -1,0 +1,54 @@
+"""The `chocaff` command line.
+
+Each subcommand lives in its own module under `chocaff.commands` and registers
+itself on the app; this file only assembles them and turns ChocaffError into a
+one-line message and a non-zero exit.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import typer
+
+from chocaff import __version__
+from chocaff.errors import ChocaffError
+
+app = typer.Typer(
+    name="chocaff",
+    help="Generate CHOC-AFF style affordance-segmentation data for hand-held containers, and train ACANet on it.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+    context_settings={"help_option_names": ["-h", "--help"]},
+)
+
+#: Subcommand modules, in the order `--help` lists them (data flow order).
+COMMAND_MODULES: tuple[str, ...] = (
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"chocaff {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", callback=_version, is_eager=True, help="Print the version and exit."),
+) -> None:
+    """Generate CHOC-AFF style affordance-segmentation data for hand-held containers, and train ACANet on it."""
+
+
+for _name in COMMAND_MODULES:
+    importlib.import_module(f"chocaff.commands.{_name}").register(app)
+
+
+def main(argv: "list[str] | None" = None) -> None:
+    try:
+        app(args=argv, prog_name="chocaff", standalone_mode=True)
+    except ChocaffError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        sys.exit(1)

@@ -1,0 +1,1 @@
+"""One module per `chocaff` subcommand; each defines `register(app)`."""
