@@ -1,0 +1,186 @@
+"""Plain-numpy reader of a chocaff dataset, driven by its manifests.
+
+Trainers and tools never list folders: the manifest is the dataset, so a split
+holds exactly the frames its `manifest.jsonl` names, in index order. The torch
+Dataset (chocaff.acanet.data) is built on this reader.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from chocaff.errors import ChocaffError
+from chocaff.images import read_image
+from chocaff.manifest import FrameRecord, manifest_path, read_dataset_card, read_manifest
+
+#: read_image mode per file kind.
+READ_MODES: dict[str, str] = {
+    "rgb": "rgb",
+    "mask": "grey",
+    "affordance": "label",
+    "label": "label",
+    "depth": "depth",
+    "amodal": "grey",
+}
+
+
+class Dataset:
+    """A dataset root: its card, its splits and their manifest rows (read once, on demand)."""
+
+    def __init__(self, root: "str | Path", card: dict[str, Any]) -> None:
+        self.root = Path(root)
+        self.card = card
+        self.splits: tuple[str, ...] = tuple(card["splits"])
+        self._records: dict[str, list[FrameRecord]] = {}
+
+    def __repr__(self) -> str:
+        return f"Dataset({str(self.root)!r}, splits={self.splits})"
+
+    def records(self, split: str) -> list[FrameRecord]:
+        if split not in self.splits:
+            raise ChocaffError(f"no split {split!r} (the card lists {', '.join(self.splits) or 'none'})", self.root / "dataset.json")
+        if split not in self._records:
+            self._records[split] = read_manifest(manifest_path(self.root, split))
+        return self._records[split]
+
+    def all_records(self) -> list[FrameRecord]:
+        return [r for s in self.splits for r in self.records(s)]
+
+    def path(self, record: FrameRecord, kind: str) -> Path:
+        if kind not in record.files:
+            raise ChocaffError(f"frame {record.index} ({record.split}) has no {kind} file", manifest_path(self.root, record.split))
+        return self.root / record.files[kind]
+
+    def read(self, record: FrameRecord, kind: str) -> np.ndarray:
+        """rgb (H,W,3) uint8; label/affordance/mask/amodal (H,W) uint8; depth (H,W) uint16 (mm)."""
+        mode = READ_MODES.get(kind, "unchanged")
+        path = self.path(record, kind)
+        if mode == "label":
+            try:
+                return read_image(path, mode="label")
+            except ChocaffError as exc:
+                if "single-channel" not in exc.problem:
+                    raise
+                return read_image(path, mode="grey")
+        return read_image(path, mode=mode)
+
+    def __len__(self) -> int:
+        return sum(len(self.records(s)) for s in self.splits)
+
+
+def open_dataset(root: "str | Path") -> Dataset:
+    """Open a dataset by its `dataset.json` card; ChocaffError if the folder is not one."""
+    root = Path(root)
+    if not root.is_dir():
+        raise ChocaffError("dataset folder not found", root)
+    return Dataset(root, read_dataset_card(root))
+
+
+# ---- re-splitting an existing dataset -----------------------------------------------------------
+
+_STAGING = ".chocaff-split-new"
+_RETIRED = ".chocaff-split-old"
+_READY = "READY"
+DROPPED = "dropped"
+
+
+def resplit_dataset(root: "str | Path", protocol: Any) -> dict[str, Any]:
+    """Re-assign every frame of a dataset with `protocol`, without rendering again.
+
+    The new split folders are built beside the old ones from hard links (copies
+    where links are impossible) with their manifests and card; only then are the
+    old split folders retired and the new ones renamed into place. A READY marker
+    makes an interrupted swap resumable: the next run finishes it. Frames the
+    protocol drops go to `dropped/` (with a manifest) rather than being deleted.
+    Returns the new card.
+    """
+    import dataclasses
+    import os
+    import shutil
+
+    from chocaff import atomic
+    from chocaff.manifest import CARD_NAME, dataset_card, write_split_manifests
+
+    root = Path(root)
+    staging, retired = root / _STAGING, root / _RETIRED
+    if (staging / _READY).is_file():
+        _finish_swap(root)
+    shutil.rmtree(staging, ignore_errors=True)
+    shutil.rmtree(retired, ignore_errors=True)
+
+    ds = open_dataset(root)
+    records = ds.all_records()
+    old_splits = set(ds.splits) | ({DROPPED} if (root / DROPPED / "manifest.jsonl").is_file() else set())
+    if DROPPED in old_splits:
+        records += read_manifest(manifest_path(root, DROPPED))
+    assignment = protocol.check_frames((r.object_id, r.background, r.category) for r in records)
+    for s in (*protocol.splits, DROPPED):
+        if (root / s).exists() and s not in old_splits:
+            raise ChocaffError(f"protocol split {s!r} would overwrite a folder that is not a split of this dataset", root / s)
+
+    new_records = []
+    for r in records:
+        split = assignment[(int(r.object_id), r.background)] or DROPPED
+        files = {}
+        for kind, rel in r.files.items():
+            head, _, tail = rel.partition("/")
+            if head == r.split and tail:
+                new_rel = f"{split}/{tail}"
+                src, dst = root / rel, staging / new_rel
+                if not src.is_file():
+                    raise ChocaffError(f"frame {r.index}: {kind} file missing, cannot re-split", src)
+                dst.parent.mkdir(parents=True, exist_ok=True)
+                if src.is_symlink():
+                    # a frame linked to its source (render --choc --files link): keep it a link;
+                    # relative targets stay valid because the folder depth does not change
+                    os.symlink(os.readlink(src), dst)
+                else:
+                    try:
+                        os.link(src, dst)
+                    except OSError:
+                        shutil.copy2(src, dst)
+                files[kind] = new_rel
+            else:
+                files[kind] = rel  # a file shared outside the split folders stays where it is
+        new_records.append(dataclasses.replace(r, split=split, files=files))
+
+    kept = [r for r in new_records if r.split != DROPPED]
+    dropped = [r for r in new_records if r.split == DROPPED]
+    write_split_manifests(staging, kept, splits=protocol.splits)
+    if dropped:
+        write_split_manifests(staging, dropped)
+    extra = {"previous_protocol": (ds.card.get("protocol") or {}).get("name") if isinstance(ds.card.get("protocol"), dict) else ds.card.get("protocol")}
+    if dropped:
+        extra["dropped"] = {"count": len(dropped), "manifest": f"{DROPPED}/manifest.jsonl"}
+    card = dataset_card(staging, protocol=protocol, records=kept, config=ds.card.get("config"), seed=ds.card.get("seed"),
+                        splits=protocol.splits, extra=extra)
+    atomic.write_json(staging / CARD_NAME, card)
+    (staging / "OLD_SPLITS").write_text("\n".join(sorted(old_splits)) + "\n")
+    atomic.write_text(staging / _READY, "ready\n")
+    _finish_swap(root)
+    return card
+
+
+def _finish_swap(root: Path) -> None:
+    """Retire the old split folders, move the staged ones in, then the card; idempotent."""
+    import os
+    import shutil
+
+    staging, retired = root / _STAGING, root / _RETIRED
+    retired.mkdir(exist_ok=True)
+    old = [s for s in (staging / "OLD_SPLITS").read_text().split() if s]
+    for s in old:
+        if (root / s).is_dir() and not (retired / s).exists():
+            os.replace(root / s, retired / s)
+    for entry in sorted(staging.iterdir()):
+        if entry.is_dir():
+            if (root / entry.name).exists():
+                raise ChocaffError(f"cannot finish re-splitting: {entry.name}/ already exists and is not a split folder", root / entry.name)
+            os.replace(entry, root / entry.name)
+    if (staging / "dataset.json").is_file():
+        os.replace(staging / "dataset.json", root / "dataset.json")
+    shutil.rmtree(retired, ignore_errors=True)
+    shutil.rmtree(staging, ignore_errors=True)

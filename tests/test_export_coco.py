@@ -1,0 +1,81 @@
+"""COCO export: per-class RLE masks decode back to the label image; areas, boxes, ids."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from pycocotools import mask as mask_utils
+from typer.testing import CliRunner
+
+from _dataset_factory import build_dataset
+from chocaff.cli import app
+from chocaff.dataset import open_dataset
+from chocaff.export_coco import label_annotations
+
+# pycocotools 2.0.x decode() under numpy 2 warns about __array__(copy=...); the decoded values are right
+pytestmark = pytest.mark.filterwarnings("ignore:__array__ implementation:DeprecationWarning")
+
+
+def test_label_annotations_hand_made():
+    lab = np.zeros((4, 5), np.uint8)
+    lab[1:3, 1:4] = 1
+    lab[3, 4] = 3
+    anns = label_annotations(lab, image_id=7, first_id=10)
+    assert [(a["id"], a["category_id"], a["area"], a["bbox"]) for a in anns] == [
+        (10, 1, 6, [1.0, 1.0, 3.0, 2.0]),
+        (11, 3, 1, [4.0, 3.0, 1.0, 1.0]),
+    ]
+    assert all(a["image_id"] == 7 and a["iscrowd"] == 0 for a in anns)
+
+
+def test_export_decodes_back(tmp_path):
+    root = tmp_path / "ds"
+    build_dataset(root)
+    out = tmp_path / "val.json"
+    res = CliRunner().invoke(app, ["export", str(root), "--format", "coco", "--split", "validation", "-o", str(out), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    coco = json.loads(out.read_text())
+    assert [c["name"] for c in coco["categories"]] == ["graspable", "contain", "arm"]
+    assert [c["id"] for c in coco["categories"]] == [1, 2, 3]
+    ds = open_dataset(root)
+    recs = ds.records("validation")
+    assert [im["frame_index"] for im in coco["images"]] == [r.index for r in recs]
+    for im, r in zip(coco["images"], recs):
+        assert im["file_name"] == r.files["rgb"] and (root / im["file_name"]).is_file()
+        assert (im["width"], im["height"]) == (64, 48)
+        label = ds.read(r, "label")
+        anns = [a for a in coco["annotations"] if a["image_id"] == im["id"]]
+        present = sorted(int(v) for v in np.unique(label) if v)
+        assert [a["category_id"] for a in anns] == present
+        for a in anns:
+            rle = {"size": a["segmentation"]["size"], "counts": a["segmentation"]["counts"].encode()}
+            m = mask_utils.decode(rle).astype(bool)
+            np.testing.assert_array_equal(m, label == a["category_id"])
+            assert a["area"] == int(m.sum()) == r.class_pixels[["background", "graspable", "contain", "arm"][a["category_id"]]]
+            ys, xs = np.nonzero(m)
+            assert a["bbox"] == [float(xs.min()), float(ys.min()), float(xs.max() - xs.min() + 1), float(ys.max() - ys.min() + 1)]
+    ids = [a["id"] for a in coco["annotations"]]
+    assert ids == list(range(1, len(ids) + 1))
+    # the box object (4) has no contain annotation; the stem (33) has one
+    cats_by_obj = {im["object_id"]: [a["category_id"] for a in coco["annotations"] if a["image_id"] == im["id"]] for im in coco["images"]}
+    assert cats_by_obj == {4: [1, 3], 33: [1, 2, 3]}
+
+
+def test_export_all_splits_loads_in_pycocotools(tmp_path):
+    from pycocotools.coco import COCO
+
+    root = tmp_path / "ds"
+    build_dataset(root)
+    res = CliRunner().invoke(app, ["export", str(root), "--no-progress"])
+    assert res.exit_code == 0, res.output
+    path = root / "coco_all.json"
+    coco = COCO(str(path))
+    assert len(coco.getImgIds()) == 6
+    assert {coco.imgs[i]["split"] for i in coco.getImgIds()} == {"training", "validation", "test_background", "test_instances"}
+    ann = coco.loadAnns(coco.getAnnIds(imgIds=[1], catIds=[2]))[0]
+    ds = open_dataset(root)
+    np.testing.assert_array_equal(coco.annToMask(ann).astype(bool), ds.read(ds.records("training")[0], "label") == 2)
+    res = CliRunner().invoke(app, ["export", str(root), "--format", "voc"])
+    assert res.exit_code != 0 and "unknown export format" in str(res.exception)
