@@ -1,0 +1,61 @@
+"""`chocaff build-grasps`: fit hands to the bundled containers and write the grasp folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("build-grasps")
+    def build_grasps(
+        out: Path | None = typer.Option(
+            None, "--out", "-o", help="Output folder (default: the bundled cad_labels/grasps/)."
+        ),
+        objects: str | None = typer.Option(
+            None, "--objects", help="Only these object ids, e.g. '0-5,29' (the tables then list only them)."
+        ),
+    ) -> None:
+        """Fit right and left hand+arm meshes (bottom, natural, top grasps) to the 48 bundled containers.
+
+        Writes meshes/NNNN.glb, grasp_datastructure.json, graspId_2_objectId.json and
+        mapping_graspID_2_changeAngle.json in CHOC's layout; grasp id = 6*object + 3*hand + type.
+        """
+        from rich.console import Console
+
+        from chocaff.errors import ChocaffError
+        from chocaff.grasp_build import build_grasp_folder
+        from chocaff.grasps import bundled_grasps_dir
+
+        ids = None
+        if objects:
+            ids = []
+            try:
+                for part in objects.split(","):
+                    part = part.strip()
+                    if "-" in part:
+                        a, b = part.split("-", 1)
+                        ids.extend(range(int(a), int(b) + 1))
+                    elif part:
+                        ids.append(int(part))
+            except ValueError:
+                raise ChocaffError(f"--objects {objects!r}: expected ids like '0-5,29'") from None
+            if any(not 0 <= i < 48 for i in ids):
+                raise ChocaffError(f"--objects {objects!r}: object ids are 0..47")
+        target = out if out is not None else bundled_grasps_dir()
+        console = Console()
+
+        def progress(oid: int, name: str) -> None:
+            console.print(f"  object {oid:2d} {name:<20} 6 grasps")
+
+        try:
+            rows = build_grasp_folder(target, ids, progress=progress)
+        except ValueError as exc:
+            raise ChocaffError(str(exc), target) from None
+        worst = max(r["contact"]["max_penetration_mm"] for r in rows)
+        share = min(r["contact"]["share_within_2mm"] for r in rows)
+        console.print(
+            f"[bold]{len(rows)}[/bold] grasps written to {target} "
+            f"(worst vertex penetration {worst:.2f} mm, lowest share within 2 mm {share:.4f})"
+        )
