@@ -14,6 +14,15 @@ from pathlib import Path
 from typing import IO, Any, Iterator
 
 
+def _read_umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
+_FILE_MODE = 0o666 & ~_read_umask()
+
+
 @contextlib.contextmanager
 def atomic_path(path: "str | Path") -> Iterator[Path]:
     """Yield a temporary path beside `path`; rename it onto `path` if the block succeeds.
@@ -28,6 +37,8 @@ def atomic_path(path: "str | Path") -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        # mkstemp creates 0600 files; outputs get the usual umask-derived mode, like open() would give.
+        os.chmod(tmp_path, _FILE_MODE)
         os.replace(tmp_path, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
@@ -42,7 +53,8 @@ def atomic_open(path: "str | Path", mode: str = "wb") -> Iterator[IO[Any]]:
         with open(tmp, mode) as fh:
             yield fh
             fh.flush()
-            os.fsync(fh.fileno()) if os.environ.get("CHOCAFF_FSYNC") else None
+            if os.environ.get("CHOCAFF_FSYNC"):  # durability on power loss costs speed; opt in
+                os.fsync(fh.fileno())
 
 
 def write_bytes(path: "str | Path", data: bytes) -> None:
