@@ -1,0 +1,143 @@
+"""`chocaff render`: CHOC-AFF labels from a CHOC download (`--choc`), or new mixed-reality data."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("render")
+    def render(
+        choc: Optional[Path] = typer.Option(None, "--choc", help="CHOC root (the download holding mixed-reality/): "
+                                            "reproduce CHOC-AFF from its annotations and masks."),
+        labels: Optional[Path] = typer.Option(None, "--labels", help="Folder of labelled USD files recording their CHOC "
+                                              "object id (label-mesh --object-id), or a .json/.toml id -> file mapping."),
+        out: Optional[Path] = typer.Option(None, "--out", "-o", help="Output dataset folder (required with --choc; "
+                                           "new data default: ./chocaff-data)."),
+        protocol: Optional[str] = typer.Option(None, "--protocol", "-p", help="Split protocol TOML, or a bundled name "
+                                               "(default: choc_aff with --choc, else default)."),
+        indices: Optional[str] = typer.Option(None, "--indices", help="Frames to render, e.g. 1-5000,7001 "
+                                              "(default: every annotation under ROOT)."),
+        workers: Optional[int] = typer.Option(None, "--workers", "-j", help="Worker processes (default: all cores)."),
+        gl: str = typer.Option("auto", "--gl", help="OpenGL platform: egl, osmesa or auto (EGL, then OSMesa)."),
+        strict: bool = typer.Option(False, "--strict", help="Stop at the first failed frame."),
+        link: bool = typer.Option(True, "--link/--copy", help="Hard-link (default) or copy rgb/ and mask/ into the splits."),
+        no_images: bool = typer.Option(False, "--no-images", help="Write only affordance/ and label/, not rgb/ and mask/."),
+        qc_threshold: float = typer.Option(0.8, "--qc-threshold", help="Frames whose rendered-vs-CHOC object IoU is "
+                                           "below this are listed in the report."),
+        camera: Optional[Path] = typer.Option(None, "--camera", help="Camera JSON (fx, fy, cx, cy, width, height); "
+                                              "default: the CHOC camera at the input images' size."),
+        convention: str = typer.Option("choc", "--convention", help="Grasp alignment angle: choc (applied, as CHOC's "
+                                       "renderer did) or none (annotations made without it)."),
+        executor: str = typer.Option("local", "--executor", help="local worker processes, or ray."),
+        ray_address: Optional[str] = typer.Option(None, "--ray-address", help="Ray cluster address (with --executor ray)."),
+        resume: bool = typer.Option(True, "--resume/--no-resume", help="Skip frames a previous run completed."),
+        progress: bool = typer.Option(True, "--progress/--no-progress", help="Show the progress bar."),
+        # ---- new mixed-reality data (no --choc): chocaff.render_new
+        seed: int = typer.Option(0, "--seed", help="New data: run seed (per-frame seeds come from it and the index)."),
+        frames_per_pair: int = typer.Option(2, "--frames-per-pair", help="New data: frames per (object, background) pair."),
+        table_top_fraction: float = typer.Option(0.25, "--table-top-fraction", help="New data: share of frames with the "
+                                                 "object standing on the support plane instead of held."),
+        backgrounds: Optional[Path] = typer.Option(None, "--backgrounds", help="New data: folder of background photos "
+                                                   "(+ optional per-photo JSON); default: the bundled ones."),
+        objects: Optional[Path] = typer.Option(None, "--objects", help="New data: folder of labelled USD containers "
+                                               "(default: the bundled library)."),
+        grasps: Optional[Path] = typer.Option(None, "--grasps", help="New data: grasp folder or CHOC root with "
+                                              "grasps/ (default: the bundled grasps)."),
+        randomise: bool = typer.Option(True, "--randomise/--no-randomise", help="New data: colour jitter, blur and "
+                                       "noise on the composited RGB (recorded per frame)."),
+        max_clip: float = typer.Option(0.0, "--max-clip", help="New data: largest share of the object's projected box "
+                                       "allowed outside the image (0: fully inside)."),
+        limit: Optional[int] = typer.Option(None, "--limit", help="New data: render only the first N planned frames."),
+    ) -> None:
+        """Render affordance labels (0 background, 1 graspable, 2 contain, 3 arm) into OUT/<split>/."""
+        from chocaff.errors import ChocaffError
+
+        if choc is None:
+            code = _render_new(out=out or Path("chocaff-data"), protocol=protocol or "default", seed=seed,
+                               frames_per_pair=frames_per_pair, table_top_fraction=table_top_fraction,
+                               backgrounds=backgrounds, objects=objects or labels, grasps=grasps, workers=workers,
+                               gl=gl, randomise=randomise, max_clip=max_clip, limit=limit, camera=camera,
+                               executor=executor, ray_address=ray_address, strict=strict, resume=resume,
+                               progress=progress)
+            raise typer.Exit(code)
+        if labels is None:
+            raise ChocaffError("--labels DIR is required with --choc")
+        if out is None:
+            raise ChocaffError("--out DIR is required with --choc")
+        protocol = protocol or "choc_aff"
+        code = _render_choc(choc=choc, labels=labels, out=out, protocol=protocol, indices=indices, workers=workers,
+                            gl=gl, strict=strict, files="none" if no_images else ("link" if link else "copy"),
+                            qc_threshold=qc_threshold, camera=camera, convention=convention, executor=executor,
+                            ray_address=ray_address, resume=resume, progress=progress)
+        raise typer.Exit(code)
+
+
+def _render_choc(*, choc: Path, labels: Path, out: Path, protocol: str, indices: Optional[str], workers: Optional[int],
+                 gl: str, strict: bool, files: str, qc_threshold: float, camera: Optional[Path], convention: str,
+                 executor: str, ray_address: Optional[str], resume: bool, progress: bool) -> int:
+    from rich.console import Console
+
+    from chocaff import report
+    from chocaff.camera import load_intrinsics
+    from chocaff.choc_layout import list_indices
+    from chocaff.render_choc import build_config, probe_intrinsics, run_choc
+    from chocaff.runner import parse_indices
+    from renderers.platform import select
+
+    select(gl)  # fail early (missing library) and before anything imports OpenGL
+    frames = parse_indices(indices) if indices else list_indices(choc)
+    # the CHOC camera at the input images' resolution, unless a camera file says otherwise
+    intrinsics = load_intrinsics(camera) if camera is not None else probe_intrinsics(choc, frames)
+    config = build_config(choc, labels, out, protocol=protocol, intrinsics=intrinsics, platform=gl,
+                          alignment=convention, files=files, qc_threshold=qc_threshold)
+    console = Console()
+    if not frames:
+        console.print(f"[yellow]no annotations found under {choc}[/yellow]")
+    run = run_choc(config, frames, workers=workers, executor=executor, ray_address=ray_address, strict=strict,
+                   resume=resume, progress=progress)
+    done_now = len(run.result.records) - run.result.skipped + len(run.result.failures)
+    report.print_summary(run.summary, seconds=run.result.seconds, frames_done=done_now, console=console)
+    if run.result.skipped:
+        console.print(f"{run.result.skipped} frame(s) skipped: done by a previous run")
+    console.print(f"report: {out / report.REPORT_NAME}")
+    return run.result.exit_code
+
+
+def _render_new(*, out: Path, protocol: str, seed: int, frames_per_pair: int, table_top_fraction: float,
+                backgrounds: Optional[Path], objects: Optional[Path], grasps: Optional[Path], workers: Optional[int],
+                gl: str, randomise: bool, max_clip: float, limit: Optional[int], camera: Optional[Path], executor: str,
+                ray_address: Optional[str], strict: bool, resume: bool, progress: bool) -> int:
+    """New mixed-reality data from containers, grasps and background photos (chocaff.render_new)."""
+    from rich.console import Console
+
+    from chocaff import report
+    from chocaff.camera import CHOC_INTRINSICS, load_intrinsics
+    from chocaff.errors import ChocaffError
+    from chocaff.render_new import NewDataConfig, run_new_full
+    from renderers.platform import select
+
+    if not 0.0 <= max_clip < 1.0:
+        raise ChocaffError(f"--max-clip must be within 0..1, got {max_clip}")
+    if seed < 0:
+        raise ChocaffError(f"--seed must not be negative, got {seed}")
+    select(gl)
+    config = NewDataConfig(out=out, seed=seed, frames_per_pair=frames_per_pair, table_top_fraction=table_top_fraction,
+                           backgrounds=backgrounds, objects=objects, grasps=grasps, protocol=protocol,
+                           workers=workers, gl=gl, randomise=randomise, max_clip=max_clip,
+                           intrinsics=CHOC_INTRINSICS if camera is None else load_intrinsics(camera), limit=limit,
+                           resume=resume, progress=progress, executor=executor, ray_address=ray_address, strict=strict)
+    console = Console()
+    run = run_new_full(config)
+    done_now = len(run.result.records) - run.result.skipped + len(run.result.failures)
+    report.print_summary(run.summary, seconds=run.result.seconds, frames_done=done_now, console=console)
+    if run.result.skipped:
+        console.print(f"{run.result.skipped} frame(s) skipped: done by a previous run")
+    for note in run.inputs.notes:
+        console.print(f"[yellow]note:[/yellow] {note}")
+    console.print(f"dataset: {out}  (CHOC root: {out / 'mixed-reality'}; report: {out / report.REPORT_NAME}; "
+                  f"contact sheet: {out / 'contact_sheet.png'})")
+    return run.result.exit_code

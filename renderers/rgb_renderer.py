@@ -1,0 +1,324 @@
+"""Physically based RGB rendering of a container and the arm holding it, with randomised lights.
+
+Object and arm are drawn in one pyrender scene, so the depth buffer decides who
+hides whom. Materials come from the USD material dict (`chocaff.usd_io`): glass
+is a blended, nearly clear, glossy surface; cardboard gets a procedural texture
+from `texture.pattern/seed/colors`; ceramic is glazed (low roughness); plastic
+and metal follow their roughness/metallic values. The arm is skin-toned.
+
+Correct alpha. pyrender blends with glBlendFunc(SRC_ALPHA, ONE_MINUS_SRC_ALPHA),
+which also applies to the alpha channel and squares it, so its RGBA is wrong
+for glass. This module swaps pyrender's module-level glBlendFunc for
+glBlendFuncSeparate(src, dst, ONE, ONE_MINUS_SRC_ALPHA): colours blend as
+before, alpha composes with the "over" operator. Rendered over transparent
+black, the framebuffer then holds premultiplied colour and true coverage
+(multisampled edges included), so straight rgb = colour / alpha.
+`render_over` draws directly over a uniform colour: the reference the tests
+compare the compositing against.
+
+Deterministic: lights come from the caller's numpy Generator; textures from the
+material's seed.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+import trimesh
+
+from chocaff.camera import Intrinsics
+from chocaff.errors import ChocaffError
+
+TEXTURE_SIZE = 256
+TEXTURE_TILE_M = 0.12  # one texture repeat per this many metres on a box face
+
+
+# --------------------------------------------------------------------------- pure helpers
+
+
+def kelvin_to_rgb(kelvin: float) -> np.ndarray:
+    """Approximate colour of a black body (Tanner Helland's fit), normalised to max 1."""
+    t = kelvin / 100.0
+    r = 255.0 if t <= 66 else 329.698727446 * (t - 60) ** -0.1332047592
+    g = 99.4708025861 * math.log(t) - 161.1195681661 if t <= 66 else 288.1221695283 * (t - 60) ** -0.0755148492
+    b = 255.0 if t >= 66 else (0.0 if t <= 19 else 138.5177312231 * math.log(t - 10) - 305.0447927307)
+    rgb = np.clip(np.array([r, g, b]), 0, 255) / 255.0
+    return rgb / rgb.max()
+
+
+@dataclass(frozen=True)
+class LightSpec:
+    direction: tuple[float, float, float]  # camera frame (OpenGL), the direction light travels
+    colour: tuple[float, float, float]
+    intensity: float
+
+
+@dataclass(frozen=True)
+class Lighting:
+    key: LightSpec
+    fill: LightSpec
+    ambient: float
+    temperature_k: float
+
+    def to_json(self) -> dict:
+        return {"temperature_k": self.temperature_k, "ambient": self.ambient,
+                "key": {"direction": list(self.key.direction), "intensity": self.key.intensity},
+                "fill": {"direction": list(self.fill.direction), "intensity": self.fill.intensity}}
+
+
+def _direction(azimuth: float, elevation: float) -> tuple[float, float, float]:
+    """Light travelling from a point at (azimuth, elevation) around the camera's view axis towards the scene."""
+    src = np.array([math.sin(azimuth) * math.cos(elevation), math.sin(elevation), math.cos(azimuth) * math.cos(elevation)])
+    d = -src / np.linalg.norm(src)  # from the source towards the scene (the scene is along -z)
+    return tuple(float(v) for v in d / np.linalg.norm(d))  # type: ignore[return-value]
+
+
+def draw_lighting(rng: np.random.Generator) -> Lighting:
+    """Key light from the upper front (left or right), fill from the other side, one colour temperature."""
+    temp = float(rng.uniform(3000.0, 7500.0))
+    colour = tuple(float(c) for c in kelvin_to_rgb(temp))
+    side = 1.0 if rng.uniform() < 0.5 else -1.0
+    key_dir = _direction(side * rng.uniform(0.2, 1.1), rng.uniform(0.3, 1.1))
+    fill_dir = _direction(-side * rng.uniform(0.3, 1.2), rng.uniform(-0.1, 0.6))
+    key_i = float(rng.uniform(2.0, 3.6))
+    fill_i = float(key_i * rng.uniform(0.3, 0.6))
+    ambient = float(rng.uniform(0.3, 0.5))
+    return Lighting(LightSpec(key_dir, colour, key_i), LightSpec(fill_dir, colour, fill_i), ambient, temp)
+
+
+def procedural_texture(pattern: str, seed: int, colors: Sequence[Sequence[float]], size: int = TEXTURE_SIZE) -> np.ndarray:
+    """(size, size, 3) uint8 texture. Patterns: stripes, checker, dots, label (a printed band),
+    anything else: cardboard fibre noise. Colours are 0..1 RGB; the first is the base."""
+    rng = np.random.default_rng(int(seed))
+    cols = np.asarray(colors if len(colors) else [[0.62, 0.47, 0.30]], dtype=np.float64).reshape(-1, 3)
+    c0 = cols[0]
+    c1 = cols[1] if len(cols) > 1 else np.clip(c0 * 0.7, 0, 1)
+    c2 = cols[2] if len(cols) > 2 else np.clip(c0 * 1.15, 0, 1)
+    yy, xx = np.mgrid[0:size, 0:size] / size
+    # base: low-frequency blotches + fibres, the look of corrugated card
+    from scipy.ndimage import gaussian_filter  # mode="wrap": the texture tiles without seams
+
+    blotch = gaussian_filter(rng.normal(0.0, 1.0, (size, size)), sigma=size / 16, mode="wrap")
+    blotch /= max(blotch.std(), 1e-9)
+    fibres = gaussian_filter(rng.normal(0.0, 1.0, (size, size)), sigma=(0.6, 6.0), mode="wrap")
+    shade = 1.0 + 0.05 * blotch + 0.08 * fibres / max(fibres.std(), 1e-9)
+    img = np.broadcast_to(c0, (size, size, 3)) * shade[:, :, None]
+    p = (pattern or "").lower()
+    if p == "stripes":
+        period = rng.uniform(0.12, 0.3)
+        mask = ((yy + 0.3 * xx) / period) % 1.0 < 0.5
+        img = np.where(mask[:, :, None], img, c1 * shade[:, :, None])
+    elif p == "checker":
+        n = int(rng.integers(3, 7))
+        mask = ((np.floor(xx * n) + np.floor(yy * n)) % 2) == 0
+        img = np.where(mask[:, :, None], img, c1 * shade[:, :, None])
+    elif p == "dots":
+        n = int(rng.integers(4, 8))
+        fx, fy = (xx * n) % 1.0 - 0.5, (yy * n) % 1.0 - 0.5
+        mask = fx * fx + fy * fy < rng.uniform(0.04, 0.1)
+        img = np.where(mask[:, :, None], c1 * shade[:, :, None], img)
+    elif p == "label":
+        lo = rng.uniform(0.25, 0.45)
+        band = (yy > lo) & (yy < lo + rng.uniform(0.2, 0.35))
+        img = np.where(band[:, :, None], c2 * shade[:, :, None], img)
+        text = band & (((xx * 23.0) % 1.0) < 0.55) & (np.abs(yy - lo - 0.1) < 0.03)
+        img = np.where(text[:, :, None], c1 * shade[:, :, None], img)
+    return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
+
+
+def box_projected_uv(mesh: trimesh.Trimesh, tile_m: float = TEXTURE_TILE_M) -> trimesh.Trimesh:
+    """Unmerged copy of `mesh` with per-face planar UVs along each face's dominant axis (no seams to hide
+    on flat box faces; continuous scale in metres)."""
+    m = mesh.copy()
+    m.unmerge_vertices()
+    normals = m.face_normals
+    axis = np.abs(normals).argmax(axis=1)
+    uv = np.zeros((len(m.vertices), 2))
+    pairs = {0: (1, 2), 1: (0, 2), 2: (0, 1)}
+    faces = m.faces
+    for ax, (i, j) in pairs.items():
+        sel = faces[axis == ax].ravel()
+        uv[sel, 0] = m.vertices[sel, i] / tile_m
+        uv[sel, 1] = m.vertices[sel, j] / tile_m
+    m.visual = trimesh.visual.TextureVisuals(uv=uv)
+    return m
+
+
+def material_params(material: dict | None) -> dict:
+    """The USD material dict -> pyrender PBR parameters (pure, for tests)."""
+    material = material or {}
+    kind = str(material.get("kind", "plastic")).lower()
+    base = [float(c) for c in material.get("base_color", [0.8, 0.8, 0.8])][:3]
+    rough = float(material.get("roughness", 0.5))
+    metal = float(material.get("metallic", 0.0))
+    opacity = float(material.get("opacity", 1.0))
+    if kind == "glass":
+        # clear glass reads as almost invisible without refraction and Fresnel: keep at least a faint body
+        opacity = float(np.clip(1.5 * opacity, 0.18, 0.4)) if opacity < 1.0 else 0.25
+        return {"kind": kind, "base": base, "alpha": max(opacity, 0.08), "roughness": min(rough, 0.1),
+                "metallic": 0.0, "blend": True}
+    if kind == "ceramic":
+        rough = min(rough, 0.3)  # glazed
+    elif kind == "cardboard":
+        rough = max(rough, 0.8)
+    elif kind == "metal":
+        metal = max(metal, 0.8)
+    return {"kind": kind, "base": base, "alpha": 1.0, "roughness": rough, "metallic": metal, "blend": opacity < 1.0}
+
+
+# --------------------------------------------------------------------------- renderer
+
+
+@dataclass(frozen=True)
+class RgbItem:
+    key: str  # cache key; the same key must mean the same mesh and material
+    mesh: trimesh.Trimesh
+    camera_from_mesh: np.ndarray  # 4x4 OpenGL camera, metres
+    material: dict | None = None  # USD material dict
+    skin_tone: tuple[float, float, float] | None = None  # arm: colour instead of a material
+
+
+def _patch_alpha_blending() -> None:
+    """Make pyrender compose alpha with the over operator (see the module docstring); idempotent."""
+    import pyrender.renderer as prr
+    from OpenGL import GL
+
+    if getattr(prr.glBlendFunc, "_chocaff_over", False):
+        return
+
+    def blend(src, dst):
+        GL.glBlendFuncSeparate(src, dst, GL.GL_ONE, GL.GL_ONE_MINUS_SRC_ALPHA)
+
+    blend._chocaff_over = True  # type: ignore[attr-defined]
+    prr.glBlendFunc = blend
+
+
+class RgbRenderer:
+    """pyrender scene kept across frames: meshes are uploaded once per key; poses and lights change."""
+
+    def __init__(self, intrinsics: Intrinsics, *, platform: str = "auto", znear: float = 0.01, zfar: float = 20.0):
+        from renderers.platform import select
+
+        self.platform = select(platform)
+        import pyrender
+
+        _patch_alpha_blending()
+
+        self._pyrender = pyrender
+        self.intrinsics = intrinsics
+        try:
+            self._renderer = pyrender.OffscreenRenderer(intrinsics.width, intrinsics.height)
+        except Exception as exc:
+            raise ChocaffError(f"cannot create an offscreen {self.platform} renderer ({exc.__class__.__name__}: {exc})") from None
+        self._scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[0.3, 0.3, 0.3])
+        cam = pyrender.IntrinsicsCamera(intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, znear=znear, zfar=zfar)
+        self._scene.add(cam, pose=np.eye(4))
+        self._meshes: dict[str, object] = {}
+        self._nodes: list = []
+
+    def _mesh(self, item: RgbItem):
+        cached = self._meshes.get(item.key)
+        if cached is not None:
+            return cached
+        pr = self._pyrender
+        if item.skin_tone is not None:
+            mat = pr.MetallicRoughnessMaterial(baseColorFactor=[*map(float, item.skin_tone), 1.0], metallicFactor=0.0,
+                                               roughnessFactor=0.65, doubleSided=True)
+            mesh = pr.Mesh.from_trimesh(item.mesh, material=mat, smooth=True)
+        else:
+            p = material_params(item.material)
+            tex = (item.material or {}).get("texture")
+            texture = None
+            tri = item.mesh
+            if isinstance(tex, dict):
+                pattern = str(tex.get("pattern", "cardboard"))
+                seed = int(tex.get("seed", zlib.crc32(item.key.encode())))
+                img = procedural_texture(pattern, seed, tex.get("colors") or [p["base"]])
+                texture = pr.Texture(source=img, source_channels="RGB",
+                                     sampler=pr.Sampler(wrapS=10497, wrapT=10497))  # GL_REPEAT
+                tri = box_projected_uv(tri)
+            colour = [1.0, 1.0, 1.0] if texture is not None else p["base"]
+            mat = pr.MetallicRoughnessMaterial(
+                baseColorFactor=[*colour, p["alpha"]], metallicFactor=p["metallic"], roughnessFactor=p["roughness"],
+                alphaMode="BLEND" if p["blend"] else "OPAQUE", doubleSided=True, baseColorTexture=texture)
+            smooth = texture is None and p["kind"] != "cardboard"
+            if smooth:
+                tri = tri.smooth_shaded if hasattr(tri, "smooth_shaded") else tri
+            mesh = pr.Mesh.from_trimesh(tri, material=mat, smooth=smooth)
+        self._meshes[item.key] = mesh
+        return mesh
+
+    def _setup(self, items: Sequence[RgbItem], lighting: Lighting) -> None:
+        pr = self._pyrender
+        scene = self._scene
+        for node in self._nodes:
+            scene.remove_node(node)
+        self._nodes = []
+        for item in items:
+            node = scene.add(self._mesh(item), pose=np.asarray(item.camera_from_mesh, dtype=np.float64))
+            self._nodes.append(node)
+        for spec in (lighting.key, lighting.fill):
+            light = pr.DirectionalLight(color=np.asarray(spec.colour), intensity=spec.intensity)
+            self._nodes.append(scene.add(light, pose=_light_pose(np.asarray(spec.direction))))
+        scene.ambient_light = np.asarray(lighting.key.colour) * lighting.ambient
+
+    def _draw(self, bg: Sequence[float]) -> np.ndarray:
+        """(H, W, 4) uint8 framebuffer: colour blended over `bg`, alpha composed over 0."""
+        self._scene.bg_color = np.array([*map(float, bg), 0.0])
+        flags = self._pyrender.RenderFlags.SKIP_CULL_FACES | self._pyrender.RenderFlags.RGBA
+        colour, _ = self._renderer.render(self._scene, flags=flags)
+        return colour
+
+    def render_over(self, items: Sequence[RgbItem], lighting: Lighting, colour: Sequence[float]) -> np.ndarray:
+        """(H, W, 3) uint8: the items drawn directly over a uniform colour (0..1); a reference for the alpha."""
+        self._setup(items, lighting)
+        return self._draw(colour)[:, :, :3].copy()
+
+    def render(self, items: Sequence[RgbItem], lighting: Lighting) -> np.ndarray:
+        """(H, W, 4) uint8 straight-alpha RGBA of the items under `lighting` (background alpha 0)."""
+        self._setup(items, lighting)
+        fb = self._draw((0.0, 0.0, 0.0))
+        alpha = fb[:, :, 3]
+        out = np.zeros_like(fb)
+        full = alpha == 255
+        out[full] = fb[full]
+        part = (alpha > 0) & ~full
+        if part.any():  # un-premultiply the partly covered pixels only (glass, edges)
+            a = alpha[part].astype(np.float32)[:, None]
+            out[part, :3] = np.clip(np.rint(fb[part, :3].astype(np.float32) * 255.0 / a), 0, 255).astype(np.uint8)
+            out[part, 3] = alpha[part]
+        return out
+
+    def close(self) -> None:
+        """Free the GL context. pyrender's EGL teardown terminates the display, which another renderer of the
+        same process (the label renderer) may already have done: then everything is freed and the error moot."""
+        if self._renderer is not None:
+            renderer, self._renderer = self._renderer, None
+            self._meshes.clear()
+            try:
+                renderer.delete()
+            except Exception as exc:  # EGL_BAD_DISPLAY / EGL_NOT_INITIALIZED after the display went away
+                if "EGL" not in type(exc).__name__ and "EGL" not in str(exc):
+                    raise
+
+    def __enter__(self) -> "RgbRenderer":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _light_pose(direction: np.ndarray) -> np.ndarray:
+    """A pose whose -z axis points along `direction` (pyrender directional lights shine along their -z)."""
+    z = -direction / np.linalg.norm(direction)
+    up = np.array([0.0, 1.0, 0.0]) if abs(z[1]) < 0.95 else np.array([1.0, 0.0, 0.0])
+    x = np.cross(up, z)
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    m = np.eye(4)
+    m[:3, 0], m[:3, 1], m[:3, 2] = x, y, z
+    return m

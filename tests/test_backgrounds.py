@@ -1,0 +1,81 @@
+"""Bundled background photos and the loader's rules for a user's folder."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from chocaff.assets import backgrounds_dir
+from chocaff.backgrounds import (DEFAULT_CAMERA_HEIGHT_M, DEFAULT_CAMERA_PITCH_DEG, bundled_backgrounds, fit_image,
+                                 load_backgrounds)
+from chocaff.errors import ChocaffError
+
+
+def test_bundled_photos_are_free_640x480_with_plane_json():
+    bgs = bundled_backgrounds()
+    assert len(bgs) >= 8
+    assert [b.name for b in bgs] == [f"{i:06d}.png" for i in range(len(bgs))]
+    for b in bgs:
+        assert b.size == (640, 480), b.name
+        assert b.licence in ("CC0-1.0", "public domain"), b.name
+        assert b.source and "skimage" in b.source
+        assert b.plane_from_json
+        assert 0.2 <= b.camera_height_m <= 1.0 and 0 <= b.camera_pitch_deg <= 60
+        assert 0.0 <= b.support_rows[0] < b.support_rows[1] <= 1.0
+        img = b.read()
+        assert img.shape == (480, 640, 3) and img.dtype == np.uint8
+        assert img.std() > 10  # a real photo, not a flat fill
+    attribution = (backgrounds_dir() / "ATTRIBUTION.md").read_text()
+    assert all(b.name in attribution for b in bgs)
+
+
+def test_fit_crops_to_aspect_instead_of_stretching():
+    # 800x400 (2:1): the 4:3 window is the central 533 columns; a circle must stay round.
+    img = np.zeros((400, 800, 3), np.uint8)
+    yy, xx = np.mgrid[:400, :800]
+    img[(yy - 200) ** 2 + (xx - 400) ** 2 < 100 ** 2] = 255
+    out = fit_image(img, (640, 480))
+    assert out.shape == (480, 640, 3)
+    ys, xs = np.nonzero(out[:, :, 0] > 127)
+    h, w = ys.max() - ys.min(), xs.max() - xs.min()
+    assert abs(h - w) <= 3 and abs(h - 240) <= 4  # scale 1.2, round
+
+
+def test_user_folder_json_optional_and_wrong_size_rule(tmp_path):
+    Image.new("RGB", (640, 480), (10, 120, 30)).save(tmp_path / "a.png")
+    Image.new("RGB", (1024, 768), (200, 20, 30)).save(tmp_path / "b.jpg")
+    (tmp_path / "a.json").write_text(json.dumps({"support_plane": {"camera_height_m": 0.8, "camera_pitch_deg": 30},
+                                                 "licence": "CC0-1.0"}))
+    (tmp_path / "notes.txt").write_text("ignored")
+    a, b = load_backgrounds(tmp_path)
+    assert (a.name, a.camera_height_m, a.camera_pitch_deg, a.plane_from_json) == ("a.png", 0.8, 30.0, True)
+    assert (b.camera_height_m, b.camera_pitch_deg, b.plane_from_json) == (DEFAULT_CAMERA_HEIGHT_M,
+                                                                         DEFAULT_CAMERA_PITCH_DEG, False)
+    assert b.size == (1024, 768) and b.read().shape == (480, 640, 3)
+    with pytest.raises(ChocaffError, match=r"b\.jpg: wrong background size 1024x768"):
+        load_backgrounds(tmp_path, on_wrong_size="error")
+
+
+def test_errors_name_the_file(tmp_path):
+    with pytest.raises(ChocaffError, match="background folder not found"):
+        load_backgrounds(tmp_path / "missing")
+    with pytest.raises(ChocaffError, match="no background photos"):
+        load_backgrounds(tmp_path)
+    (tmp_path / "000000.png").write_bytes(b"\x89PNG\r\n\x1a\n not really")
+    with pytest.raises(ChocaffError, match=r"000000\.png: cannot read background photo"):
+        load_backgrounds(tmp_path)
+    Image.new("RGB", (640, 480)).save(tmp_path / "000000.png")
+    (tmp_path / "000000.json").write_text("{broken")
+    with pytest.raises(ChocaffError, match=r"000000\.json: cannot read background JSON"):
+        load_backgrounds(tmp_path)
+    (tmp_path / "000000.json").write_text(json.dumps({"camera_height_m": 50}))
+    with pytest.raises(ChocaffError, match=r"000000\.json: camera_height_m 50"):
+        load_backgrounds(tmp_path)
+    (tmp_path / "000000.json").write_text(json.dumps({"support_plane": {"rows": [0.9, 0.2]}}))
+    with pytest.raises(ChocaffError, match=r"000000\.json: support_plane rows"):
+        load_backgrounds(tmp_path)
+    (tmp_path / "000000.json").write_text(json.dumps({"support_plane": {"rows": [0.7, 1.0]}}))
+    assert load_backgrounds(tmp_path)[0].support_rows == (0.7, 1.0)

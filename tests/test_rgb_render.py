@@ -1,0 +1,154 @@
+"""PBR RGB rendering (real offscreen GL), correct glass alpha, textures, lights, compositing, randomisation."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import trimesh
+
+from chocaff.camera import Intrinsics
+from chocaff.composite import Randomisation, alpha_composite, apply_randomisation, draw_randomisation
+from renderers.rgb_renderer import (RgbItem, RgbRenderer, draw_lighting, kelvin_to_rgb, material_params,
+                                    procedural_texture)
+
+K = Intrinsics(fx=300.0, fy=300.0, cx=80.0, cy=60.0, width=160, height=120)
+GLASS = {"kind": "glass", "base_color": [0.9, 0.95, 1.0], "opacity": 0.2, "roughness": 0.05}
+CERAMIC = {"kind": "ceramic", "base_color": [0.8, 0.2, 0.2], "roughness": 0.6}
+CARD = {"kind": "cardboard", "base_color": [0.6, 0.45, 0.3],
+        "texture": {"pattern": "stripes", "seed": 4, "colors": [[0.6, 0.45, 0.3], [0.2, 0.2, 0.6]]}}
+
+
+def _at(z: float, x: float = 0.0) -> np.ndarray:
+    m = np.eye(4)
+    m[:3, 3] = [x, 0.0, z]
+    return m
+
+
+@pytest.fixture(scope="module")
+def renderer():
+    r = RgbRenderer(K)
+    yield r
+    r.close()
+
+
+def test_glass_alpha_is_partial_and_compositing_matches_a_direct_render(renderer):
+    plate = trimesh.creation.box(extents=[0.2, 0.15, 0.01])
+    arm = trimesh.creation.box(extents=[0.06, 0.3, 0.05])
+    items = [RgbItem("glass-plate", plate, _at(-0.6), GLASS),
+             RgbItem("arm-bar", arm, _at(-0.8, x=0.1), skin_tone=(0.8, 0.6, 0.5))]
+    light = draw_lighting(np.random.default_rng(1))
+    rgba = renderer.render(items, light)
+    a = rgba[:, :, 3]
+    assert a[60, 20] == 0  # background
+    assert 10 <= a[60, 60] <= 140  # clear glass: mostly transmissive
+    assert a[60, 118] == 255  # the opaque arm seen through the glass
+    assert a[5, 118] == 255  # the arm outside the glass
+    # the straight-alpha layer over a uniform photo equals drawing the scene over that colour directly
+    for grey in (0.3, 0.75):
+        direct = renderer.render_over(items, light, (grey, grey, grey)).astype(int)
+        photo = np.full((K.height, K.width, 3), round(grey * 255), np.uint8)
+        comp = alpha_composite(rgba, photo).astype(int)
+        assert np.abs(comp - direct).max() <= 3
+    # pyrender's own alpha would be the square of the blend alpha: ours is not
+    assert a[60, 60] / 255 > 1.5 * (a[60, 60] / 255) ** 2
+
+
+def test_materials_textures_and_lights_are_deterministic(renderer):
+    box = trimesh.creation.box(extents=[0.12, 0.12, 0.12])
+    cup = trimesh.creation.annulus(r_min=0.03, r_max=0.035, height=0.08, sections=32)
+    tex_items = [RgbItem("card", box, _at(-0.5), CARD)]  # face-on: the window is one face
+    plain_items = [RgbItem("plain", box, _at(-0.5), {"kind": "plastic", "base_color": [0.6, 0.45, 0.3]})]
+    l1, l2 = draw_lighting(np.random.default_rng(3)), draw_lighting(np.random.default_rng(4))
+    t1 = renderer.render(tex_items, l1)
+    assert np.array_equal(t1, renderer.render(tex_items, l1))  # deterministic
+    assert not np.array_equal(t1, renderer.render(tex_items, l2))  # lights differ per draw
+    face = t1[45:75, 65:95, :3].astype(float)
+    plain = renderer.render(plain_items, l1)[45:75, 65:95, :3].astype(float)
+    assert face.std(axis=(0, 1)).mean() > 3 * plain.std(axis=(0, 1)).mean() + 1  # the stripes are there
+    ceramic = renderer.render([RgbItem("cup", cup, _at(-0.4) @ _rot_x(0.8), CERAMIC)], l1)
+    assert (ceramic[:, :, 3] == 255).sum() > 200
+    red = ceramic[ceramic[:, :, 3] == 255][:, :3].astype(float).mean(axis=0)
+    assert red[0] > red[1] + 40  # red glaze
+
+
+def _rot_y(a):
+    m = np.eye(4)
+    m[[0, 0, 2, 2], [0, 2, 0, 2]] = [np.cos(a), np.sin(a), -np.sin(a), np.cos(a)]
+    return m
+
+
+def _rot_x(a):
+    m = np.eye(4)
+    m[[1, 1, 2, 2], [1, 2, 1, 2]] = [np.cos(a), -np.sin(a), np.sin(a), np.cos(a)]
+    return m
+
+
+def test_pure_helpers():
+    warm, cool = kelvin_to_rgb(3000), kelvin_to_rgb(7500)
+    assert warm[0] == 1.0 and warm[2] < 0.75 and cool[2] > warm[2]
+    t = procedural_texture("checker", 5, [[1, 0, 0], [0, 0, 1]], size=64)
+    assert np.array_equal(t, procedural_texture("checker", 5, [[1, 0, 0], [0, 0, 1]], size=64))
+    assert not np.array_equal(t, procedural_texture("checker", 6, [[1, 0, 0], [0, 0, 1]], size=64))
+    assert material_params(GLASS)["blend"] and material_params(GLASS)["alpha"] < 0.4
+    assert material_params(CERAMIC)["roughness"] <= 0.3 and not material_params(CERAMIC)["blend"]
+    l = draw_lighting(np.random.default_rng(0))
+    assert l.key.intensity > l.fill.intensity and 3000 <= l.temperature_k <= 7500
+    assert l.to_json()["key"]["direction"][2] < 0  # lights shine into the scene (camera looks down -z)
+
+
+def test_composite_and_randomisation():
+    rgba = np.zeros((4, 4, 4), np.uint8)
+    rgba[0, 0] = [200, 100, 0, 255]
+    rgba[1, 1] = [200, 100, 0, 51]
+    photo = np.full((4, 4, 3), 50, np.uint8)
+    out = alpha_composite(rgba, photo)
+    assert out[0, 0].tolist() == [200, 100, 0] and out[3, 3].tolist() == [50, 50, 50]
+    assert out[1, 1].tolist() == [80, 60, 40]
+    img = np.random.default_rng(0).integers(0, 255, (32, 32, 3), dtype=np.uint8)
+    p = draw_randomisation(np.random.default_rng(7))
+    assert p == draw_randomisation(np.random.default_rng(7)) and set(p) >= {"brightness", "blur_sigma", "noise_sigma"}
+    r1 = apply_randomisation(img, p)
+    assert np.array_equal(r1, apply_randomisation(img, p)) and not np.array_equal(r1, img)
+    none = draw_randomisation(np.random.default_rng(7), Randomisation(0, 0, 0, 0, 0.0, (0.5, 0.5), (0.0, 0.0)))
+    assert np.array_equal(apply_randomisation(img, none), img)
+
+
+def test_colour_matrix_keeps_greys_and_desaturates():
+    from chocaff.composite import colour_matrix
+
+    m = colour_matrix({"brightness": 1.0, "contrast": 1.0, "saturation": 0.6, "hue_deg": 25.0}, mean=0.0)
+    np.testing.assert_allclose(m @ [120.0, 120.0, 120.0, 1.0], [120.0] * 3, atol=1e-6)
+    red = m @ [200.0, 20.0, 20.0, 1.0]
+    assert not np.allclose(red, [200, 20, 20]) and red[0] > red[2]  # still reddish, shifted
+    grey = colour_matrix({"brightness": 1.0, "contrast": 1.0, "saturation": 0.0, "hue_deg": 0.0}, 0.0)
+    out = grey @ [200.0, 20.0, 20.0, 1.0]
+    assert np.ptp(out) < 1e-6  # no chroma left
+    lift = colour_matrix({"brightness": 1.2, "contrast": 0.5, "saturation": 1.0, "hue_deg": 0.0}, mean=100.0)
+    np.testing.assert_allclose(lift @ [100.0, 100.0, 100.0, 1.0], [120.0] * 3)  # the mean moves with brightness only
+
+
+def test_noise_reaches_every_channel():
+    flat = np.full((60, 80, 3), 128, np.uint8)
+    p = {"brightness": 1.0, "contrast": 1.0, "saturation": 1.0, "hue_deg": 0.0, "blur_sigma": 0.0,
+         "noise_sigma": 3.0, "noise_seed": 5}
+    std = (apply_randomisation(flat, p).astype(float) - 128).reshape(-1, 3).std(axis=0)
+    assert np.all(np.abs(std - 3.0) < 0.3)
+
+
+def test_glass_refraction_and_contact_shadow_touch_only_their_region():
+    from chocaff.composite import contact_shadow, glass_refraction
+
+    rng = np.random.default_rng(2)
+    photo = rng.integers(60, 200, (120, 160, 3), dtype=np.uint8)
+    region = np.zeros((120, 160), bool)
+    region[30:90, 50:110] = True
+    out = glass_refraction(photo, region)
+    assert np.array_equal(out[~region], photo[~region])
+    assert not np.array_equal(out[region], photo[region])
+    rim = region & ~np.pad(region[1:-1, 1:-1] & region[:-2, 1:-1] & region[2:, 1:-1] & region[1:-1, :-2]
+                           & region[1:-1, 2:], 1)
+    assert out[rim].mean() < 0.8 * photo[rim].mean()  # Fresnel rim: darker edge
+    flat = np.full((120, 160, 3), 150, np.uint8)
+    foot = np.array([[60.0, 100.0], [100.0, 100.0], [100.0, 110.0], [60.0, 110.0]])
+    shaded = contact_shadow(flat, foot, strength=0.5)
+    assert shaded[105, 80].mean() < 120 and shaded[20, 20].tolist() == [150, 150, 150]
