@@ -7,6 +7,7 @@ name, and an existing file is only replaced once its successor is complete.
 from __future__ import annotations
 
 import contextlib
+import errno
 import json
 import os
 import tempfile
@@ -73,3 +74,30 @@ def write_json(path: "str | Path", obj: Any) -> None:
 
 def write_jsonl(path: "str | Path", rows: "list[dict[str, Any]]") -> None:
     write_text(path, "".join(json.dumps(r, sort_keys=True, allow_nan=False) + "\n" for r in rows))
+
+
+_LINK_FALLBACK_ERRNOS = (errno.EXDEV, errno.EPERM, errno.EMLINK, errno.ENOTSUP, errno.EACCES)
+
+
+def link_or_write(src: "str | Path", data: bytes, dst: "str | Path") -> None:
+    """Hard-link `src` onto `dst` atomically (same bytes, no second copy on disk).
+
+    Where links are impossible (another file system, no permission, link limit)
+    `data`, the bytes of `src` the caller already holds, is written instead.
+    The temporary name follows `atomic_path`'s pattern so resume sweeps strays.
+    """
+    dst = Path(dst)
+    dst.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dst.with_name(f".{dst.stem}.{os.getpid():08x}.tmp{dst.suffix}")
+    try:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        os.link(src, tmp)
+        os.replace(tmp, dst)
+        return
+    except OSError as exc:
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()
+        if exc.errno not in _LINK_FALLBACK_ERRNOS:
+            raise
+    write_bytes(dst, data)

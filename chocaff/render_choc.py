@@ -17,10 +17,8 @@ of failures.jsonl and goes on.
 
 from __future__ import annotations
 
-import errno
 import hashlib
 import json
-import os
 import struct
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -204,20 +202,9 @@ def check_png_file(data: bytes, path: Path, size_wh: tuple[int, int]) -> None:
 def _place_file(src: Path, data: bytes, dst: Path, mode: str) -> None:
     """Hard-link (falling back to a copy across file systems) or copy, atomically."""
     if mode == "link":
-        dst.parent.mkdir(parents=True, exist_ok=True)
-        tmp = dst.with_name(f".{dst.stem}.{os.getpid():08x}"[:64] + ".tmp" + dst.suffix)
-        try:
-            if tmp.exists():
-                tmp.unlink()
-            os.link(src, tmp)
-            os.replace(tmp, dst)
-            return
-        except OSError as exc:
-            if tmp.exists():
-                tmp.unlink()
-            if exc.errno not in (errno.EXDEV, errno.EPERM, errno.EMLINK, errno.ENOTSUP, errno.EACCES):
-                raise
-    atomic.write_bytes(dst, data)
+        atomic.link_or_write(src, data, dst)
+    else:
+        atomic.write_bytes(dst, data)
 
 
 # --------------------------------------------------------------------------- the job

@@ -21,10 +21,8 @@ Because the CHOC mask comes from the same z-buffer, CHOC-AFF's subtraction rule
 
 from __future__ import annotations
 
-import errno
 import hashlib
 import json
-import os
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Sequence
@@ -119,24 +117,6 @@ def subtraction_label(affordance: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return label
 
 
-def _link_or_write(src: Path, data: bytes, dst: Path) -> None:
-    """Hard-link `src` to `dst` (same bytes, no second copy on disk), else write the bytes."""
-    dst.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dst.with_name(f".{dst.stem}.{os.getpid():08x}.tmp{dst.suffix}")  # atomic.py's pattern: resume sweeps strays
-    try:
-        if tmp.exists():
-            tmp.unlink()
-        os.link(src, tmp)
-        os.replace(tmp, dst)
-        return
-    except OSError as exc:
-        if tmp.exists():
-            tmp.unlink()
-        if exc.errno not in (errno.EXDEV, errno.EPERM, errno.EMLINK, errno.ENOTSUP, errno.EACCES):
-            raise
-    atomic.write_bytes(dst, data)
-
-
 # --------------------------------------------------------------------------- the job
 
 
@@ -199,7 +179,8 @@ class NewFrameJob:
 
             ref = self.objects[object_id]
             lm = self._meshes[object_id] = read_labelled_usd(ref.path)
-            self._geometry[object_id] = ObjectGeometry.from_mesh(object_id, lm.mesh)
+            open_top = lm.category != Category.BOX  # cups and glasses: hand-held poses show the cavity
+            self._geometry[object_id] = ObjectGeometry.from_mesh(object_id, lm.mesh, open_top=open_top)
         return lm, self._geometry[object_id]
 
     def _hand(self, grasp_id: int):
@@ -342,7 +323,7 @@ class NewFrameJob:
         for kind in SPLIT_KINDS:
             rel = f"{spec.split}/{kind}/{index}.png"
             if kind in shared:
-                _link_or_write(choc_paths[kind], shared[kind], out / rel)
+                atomic.link_or_write(choc_paths[kind], shared[kind], out / rel)
                 digest = extra_files[choc_paths[kind].relative_to(out).as_posix()]
             else:
                 data = encode_label_png(affordance if kind == "affordance" else label)
