@@ -33,6 +33,7 @@ def third_party() -> list[tuple[str, float, float, float, int]]:
         (fx.mug_with_handle(), Category.NONSTEM),
         (fx.mug_with_handle(handle_z=0.09), Category.NONSTEM),
         (fx.stem_glass(), Category.STEM),
+        (fx.rounded_rim_cup(), Category.NONSTEM),
     ]
     damage = [lambda f: f, fx.flip_some, fx.flip_all, fx.unweld, lambda f: fx.punch_holes(fx.subdivided(f)),
               fx.subdivided, fx.without_rim]

@@ -28,6 +28,17 @@ The lid, made right:
   and the highest one enclosing nearly the most cavity wins (a cut-off lid with
   mesh above it, as for a cup lying on its side, does not count).
 
+The rim: the top joining the outer and the inner wall is graspable (a hand
+rests on it), but the inner half of a rounded rim lies under the lid and sees
+only the lid and the cavity, so the rays call it contain. `rim_faces` gives it
+back: cavity faces whose material-outward normal points within 45 degrees of the
+nearest lid piece's outward normal, at most 0.3 local wall thicknesses below the
+lid, and connected to graspable surface. This is chocaff.library's construction
+rule (`rim_boundary`) seen from the mesh: contain starts at the rim's inner
+edge, where the surface turns down into the cavity. The lid is lifted a hair
+(half the probe offset) off the hull, so that hull facets lying on the rim's
+top do not shadow the outer rim from inside the material.
+
 Faces open to the sky on one side and to the cavity on the other ("two-faced")
 are single-sheet walls, or a wall behind a hole in its twin: they follow the
 clean surface they continue smoothly (not across sharp edges, so never around
@@ -56,7 +67,7 @@ from chocaff.classes import Affordance, Category
 G = int(Affordance.GRASPABLE)
 C = int(Affordance.CONTAIN)
 METHOD_NAME = "chocaff-geometric-lid-rays"
-METHOD_VERSION = 1
+METHOD_VERSION = 2  # 2: the whole rim is graspable
 
 #: Defaults, recorded in the output's customData with the method name.
 DEFAULTS: dict[str, Any] = {
@@ -71,6 +82,8 @@ DEFAULTS: dict[str, Any] = {
     "lid_max_roofed": 0.1,  # a cut-off lid may have mesh above at most this share of its area
     "lid_level_gain": 0.25,  # a lower lid is used only if the higher ones enclose 1/(1+gain) less  # a lid candidate whose underside sees this much sky is not over a cavity
     "lid_dominance": 0.5,  # outside needs escape >= this times the lid share
+    "rim_max_angle_deg": 45.0,  # a cavity face near the lid whose outward normal is this close to the lid's is rim
+    "rim_max_depth": 0.3,  # ... and lies at most this share of the local wall thickness below the lid
     "smooth_angle_deg": 30.0,  # two-faced faces follow neighbours across edges flatter than this
     "min_elevation": 0.05,  # skip rays closer than ~3 deg to the face plane (numerically fragile)
     "offset": 1e-5,  # probe offset off the face, as a fraction of the bounding-box diagonal
@@ -116,8 +129,16 @@ def _frames(normals: np.ndarray, angles: np.ndarray) -> tuple[np.ndarray, np.nda
     return c * t1 + s * t2, -s * t1 + c * t2
 
 
+def _unit_normals(tris: np.ndarray) -> np.ndarray:
+    """(k, 3) unit normals of (k, 3, 3) triangles; zero for degenerate ones (kept in place)."""
+    cross = np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0])
+    norm = np.linalg.norm(cross, axis=1, keepdims=True)
+    return np.divide(cross, norm, out=np.zeros_like(cross), where=norm > 0)
+
+
 def lid_triangles(
-    mesh: trimesh.Trimesh, max_tilt_deg: float, *, level: float | None = None, max_edge: float | None = None
+    mesh: trimesh.Trimesh, max_tilt_deg: float, *, level: float | None = None, max_edge: float | None = None,
+    lift: float = 0.0,
 ) -> np.ndarray:
     """(k, 3, 3) candidate lid triangles: convex-hull facets facing +z.
 
@@ -126,6 +147,12 @@ def lid_triangles(
     rises above the rim (a handle, a spout) and the full hull's top would float
     above the opening. Facets are split to `max_edge` so that pruning can keep
     the pieces over the opening and drop those beside it.
+
+    `lift` raises every piece that far along its normal. Hull facets often
+    coincide with mesh faces (the top of a rounded rim): unlifted, a ray from
+    inside the material would hit the lid copy instead of the surface, and the
+    outer rim would look enclosed. Lifted by less than the probe offset, a face
+    under such a facet still sees the sky from its outer side.
     """
     verts = np.asarray(mesh.vertices, dtype=np.float64)
     if level is not None:
@@ -144,6 +171,8 @@ def lid_triangles(
             tris.reshape(-1, 3), np.arange(3 * len(tris)).reshape(-1, 3), max_edge=max_edge, max_iter=8
         )
         tris = np.asarray(v)[np.asarray(f)]
+    if lift and len(tris):
+        tris = tris + lift * _unit_normals(tris)[:, None, :]
     return tris
 
 
@@ -300,6 +329,73 @@ def _classify(mesh, lid, centroids, normals, idx, dirs_local, angles, offset, p)
     return outside, cavity, cavity_front
 
 
+def rim_faces(
+    mesh: trimesh.Trimesh, lid: np.ndarray, labels: np.ndarray, cavity_side: np.ndarray, cavity_front: np.ndarray,
+    normals: np.ndarray, centroids: np.ndarray, offset: float, p: dict[str, Any], adjacency: np.ndarray | None = None,
+) -> np.ndarray:
+    """Faces of the rim that the rays call cavity: they become graspable.
+
+    Why: the rim (the top joining the outer and the inner wall) is graspable, a
+    hand rests on it, but its inner half lies under the lid and sees only the lid
+    and the cavity, so the rays call it contain. The rim is told apart from the
+    cavity as in chocaff.library.rim_boundary: a rim face's material-outward
+    normal (towards its cavity side, winding is not trusted) points within
+    `rim_max_angle_deg` of the nearest lid piece's outward normal, the face lies
+    at most `rim_max_depth` times the local wall thickness below the lid (the
+    thickness is measured by a ray into the material, so thin and thick walls
+    scale alike), and a chain of such faces connects it to graspable surface.
+    Inner walls fail the angle test, cavity floors and steep cones the depth
+    test, and meshes whose inner and outer walls are not joined (no rim faces)
+    have no candidate at all.
+    """
+    n = len(labels)
+    rim = np.zeros(n, dtype=bool)
+    cand = np.flatnonzero((labels == C) & cavity_side)
+    if len(lid) == 0 or len(cand) == 0:
+        return rim
+    out_n = normals[cand] * np.where(cavity_front[cand], 1.0, -1.0)[:, None]
+    lid_mesh = trimesh.Trimesh(vertices=lid.reshape(-1, 3), faces=np.arange(3 * len(lid)).reshape(-1, 3), process=False)
+    lid_normals = _unit_normals(lid)
+    lid_normals *= np.where(lid_normals[:, 2] < 0, -1.0, 1.0)[:, None]  # hull facets face up; make sure
+    _, depth, tri = trimesh.proximity.closest_point(lid_mesh, centroids[cand])
+    facing = np.einsum("ij,ij->i", out_n, lid_normals[tri]) >= math.cos(math.radians(p["rim_max_angle_deg"]))
+    pick = cand[facing]
+    if len(pick) == 0:
+        return rim
+    inward = -out_n[facing]
+    hits = _intersector(mesh, np.zeros((0, 3, 3))).intersects_first(centroids[pick] + offset * inward, inward)
+    thickness = np.full(len(pick), np.inf)
+    ok = hits >= 0
+    if ok.any():
+        # distance to the hit face's plane along the ray (the face a ray hits first)
+        h = hits[ok]
+        tri_pts = np.asarray(mesh.triangles)[h]
+        hn = normals[h]
+        denom = np.einsum("ij,ij->i", inward[ok], hn)
+        num = np.einsum("ij,ij->i", tri_pts[:, 0] - centroids[pick][ok], hn)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            thickness[ok] = np.where(np.abs(denom) > 1e-12, num / denom, np.inf)
+    near = np.isfinite(thickness) & (depth[facing] <= p["rim_max_depth"] * thickness)
+    rim_cand = np.zeros(n, dtype=bool)
+    rim_cand[pick[near]] = True
+    if not rim_cand.any():
+        return rim
+    # keep only candidates connected, through candidates, to graspable (outer) surface
+    if adjacency is None:
+        adjacency = weld_adjacency(mesh)
+    if len(adjacency) == 0:
+        return rim
+    a, b = adjacency[:, 0], adjacency[:, 1]
+    reached = labels == G
+    while True:
+        grow = rim_cand & ~rim & ((np.bincount(a[reached[b]], minlength=n) > 0) | (np.bincount(b[reached[a]], minlength=n) > 0))
+        if not grow.any():
+            break
+        rim |= grow
+        reached |= grow
+    return rim
+
+
 def label_faces(mesh: trimesh.Trimesh, category: Category, **params: Any) -> LabelResult:
     """Label every face of `mesh` (metres, z up) as graspable (1) or contain (2)."""
     category = Category.parse(category)
@@ -341,7 +437,7 @@ def label_faces(mesh: trimesh.Trimesh, category: Category, **params: Any) -> Lab
         sample = idx if len(idx) <= 1200 else np.sort(rng.choice(idx, 1200, replace=False, p=areas[idx] / areas[idx].sum()))
         for level in levels:
             lid, n_pruned = _prune_lid(mesh, lid_triangles(mesh, p["lid_max_tilt_deg"], level=level,
-                                                           max_edge=1.5 * max_edge), quick, offset, p["lid_escape_fraction"])
+                                                           max_edge=1.5 * max_edge, lift=0.5 * offset), quick, offset, p["lid_escape_fraction"])
             if level is None and n_pruned == 0:
                 # every piece of the full hull's lid sits over the cavity: nothing rises above the rim
                 scores = []
@@ -359,7 +455,8 @@ def label_faces(mesh: trimesh.Trimesh, category: Category, **params: Any) -> Lab
             best_level = next(lv for lv, sc in zip(levels, scores) if sc >= good)
             scores = [round(sc, 4) for sc in scores]
     dirs_local = hemisphere_directions(k, p["min_elevation"])
-    lid, pruned = _prune_lid(mesh, lid_triangles(mesh, p["lid_max_tilt_deg"], level=best_level, max_edge=max_edge),
+    lid, pruned = _prune_lid(mesh, lid_triangles(mesh, p["lid_max_tilt_deg"], level=best_level, max_edge=max_edge,
+                                           lift=0.5 * offset),
                              dirs_local, offset, p["lid_escape_fraction"])
     outside, cavity, cavity_front = _classify(mesh, lid, centroids, normals, idx, dirs_local, angles, offset, p)
 
@@ -381,6 +478,12 @@ def label_faces(mesh: trimesh.Trimesh, category: Category, **params: Any) -> Lab
             labels[two_faced & (labels == 0)] = G  # ... and else counts as outer surface
         # enclosed faces (internal, or deep in a narrow flute) take their surroundings' label
         labels = fill_unknown(labels, adjacency, areas, default=G)
+    sheet = np.zeros(n, dtype=np.int8)
+    lone = two_faced & (labels == G)
+    sheet[lone] = np.where(cavity_front[lone], 1, -1)
+    rim = rim_faces(mesh, lid, labels, cavity & ~outside, cavity_front, normals, centroids, offset, p,
+                    adjacency if unresolved else None)
+    labels[rim] = G
     method["rays_per_side_used"] = k
     stats = {
         "unresolved": unresolved,
@@ -389,12 +492,10 @@ def label_faces(mesh: trimesh.Trimesh, category: Category, **params: Any) -> Lab
         "lid_facets_pruned": pruned,
         "lid_level": None if best_level is None else round(best_level, 6),
         "lid_level_scores": scores,
+        "rim_faces": int(rim.sum()),
         "area_contain": float(areas[labels == C].sum()),
         "area_total": float(areas.sum()),
     }
-    sheet = np.zeros(n, dtype=np.int8)
-    lone = two_faced & (labels == G)
-    sheet[lone] = np.where(cavity_front[lone], 1, -1)
     stats["single_sheet_area"] = float(areas[lone].sum())
     return LabelResult(labels, method, stats, sheet)
 

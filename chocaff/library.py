@@ -8,10 +8,12 @@ rewrites byte-identical files and the tests can regenerate the ground truth.
 Construction: cups and glasses are surfaces of revolution of one closed 2D
 profile (underside, outer wall, rounded rim, inner wall, inner bottom), so they
 are watertight with walls of a known thickness; the profile segment a face comes
-from gives its ground-truth label: the cavity is `contain`, from the rim's apex
-(the circle a lid over the opening would rest on) down the inner wall to the
-inner bottom; the rest (outer half of the rim, outer wall, underside, foot,
-stem, handle) is `graspable`. Mug handles are a closed swept tube whose flat ends sit inside the
+from gives its ground-truth label. The rim is graspable (CHOC-FORMAT.md section 3:
+a hand touches it), so the boundary is its inner edge: see `rim_boundary` for the
+exact rule (cap segments whose material-outward normal is within 45 degrees of
+the opening's axis are rim). From there the cavity, down the inner wall to the
+inner bottom, is `contain`; the rest (rim, outer wall, underside, foot, stem,
+handle) is `graspable`. Mug handles are a closed swept tube whose flat ends sit inside the
 3 mm wall (a second watertight component, nothing pokes into the cavity).
 Boxes are closed prisms (rectangle, or a pentagon for gable-top cartons) with
 per-face UVs on an unfolded net, all graspable.
@@ -36,7 +38,7 @@ from chocaff.classes import Affordance, Category
 from chocaff.labelled_mesh import LabelledMesh
 
 #: Bumped whenever a change to this file changes any generated mesh.
-LIBRARY_VERSION = 1
+LIBRARY_VERSION = 2  # 2: the whole rim is graspable (labels only; meshes unchanged)
 
 #: Angular sections of every surface of revolution (0.3% radial chord error).
 SECTIONS = 40
@@ -403,6 +405,43 @@ def _rim(outer_end: np.ndarray, inner_end: np.ndarray, up: np.ndarray) -> np.nda
     return centre + radius * (np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * w)
 
 
+#: A rim-cap segment whose material-outward normal is within this angle of the opening's axis
+#: (+z) is rim (graspable); the labeller uses the same angle (labeller.DEFAULTS["rim_max_angle_deg"]).
+RIM_MAX_ANGLE_DEG = 45.0
+
+
+def segment_normals(profile: np.ndarray) -> np.ndarray:
+    """Material-outward unit normals (r, z) of the segments of a closed profile.
+
+    Profiles run counter-clockwise in the (r, z) half-plane (out along the
+    underside, up the outer wall, inwards over the rim, down the cavity), so the
+    material is on the left and the outward normal of a step (dr, dz) is (dz, -dr).
+    """
+    d = np.diff(profile, axis=0)
+    n = np.stack([d[:, 1], -d[:, 0]], axis=1)
+    return n / np.linalg.norm(n, axis=1, keepdims=True)
+
+
+def rim_boundary(profile: np.ndarray, first_cap: int, n_cap: int) -> int:
+    """Index of the first `contain` segment: the inner edge of the rim.
+
+    The rim cap is the rounded top joining the outer and the inner wall, segments
+    `first_cap .. first_cap + n_cap - 1` (outer to inner). The rim is the part of
+    the cap a hand resting on the opening touches: its segments whose
+    material-outward normal points within RIM_MAX_ANGLE_DEG (45 degrees) of the
+    opening's axis (+z). Contain starts at the first cap segment after the last
+    such segment, where the surface turns down into the cavity (on a half-round
+    cap over a vertical wall: the segment from 45 to 90 degrees off the axis),
+    and runs down the inner wall to the inner bottom. Cap segments on the outer
+    side, before the rim, are outer wall and stay graspable.
+    """
+    cos_max = math.cos(math.radians(RIM_MAX_ANGLE_DEG))
+    up = segment_normals(profile)[first_cap : first_cap + n_cap, 1] >= cos_max
+    if not up.any():
+        raise AssertionError("rim cap without an upward-facing segment")
+    return first_cap + int(np.flatnonzero(up)[-1]) + 1
+
+
 def _cup_profile(s: ContainerSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Closed (r, z) profile of a cup/mug/tumbler/glass, per-segment labels, and its outer wall."""
     h, rb, rt, t, b = s.param("h"), s.param("rb"), s.param("rt"), s.param("t"), s.param("b")
@@ -432,10 +471,10 @@ def _cup_profile(s: ContainerSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     corner = _arc(np.array([r_f - fillet, b + fillet]), fillet, 0.0, -math.pi / 2, 3)
     inner_part = np.concatenate([keep[::-1], corner, [(0.0, b)]])
     profile = np.concatenate([np.array(under), wall, rim, inner_part])
-    # The opening is the disc through the rim's apex (rim[1]): beyond it the rim faces the cavity.
-    apex = len(under) + len(wall) + 1
+    # The rim cap runs from the outer wall's top (wall[-1]) over rim[0..2] to the inner wall's top.
+    first_cap = len(under) + len(wall) - 1
     labels = np.full(len(profile) - 1, G, dtype=np.uint8)
-    labels[apex:] = C
+    labels[rim_boundary(profile, first_cap, len(rim) + 1):] = C
     return profile, labels, wall
 
 
@@ -473,7 +512,9 @@ def _stem_profile(s: ContainerSpec) -> tuple[np.ndarray, np.ndarray]:
     rim = _rim(outer[-1], cavity[-1], outer[-1] - outer[-2])
     profile = np.concatenate([np.array(foot), foot_top, np.array(neck), np.array(stem_pts), outer[j:], rim, cavity[::-1]])
     labels = np.full(len(profile) - 1, G, dtype=np.uint8)
-    labels[len(profile) - len(cavity) - 2 :] = C  # from the rim's apex on, as for cups
+    # The rim cap runs from the bowl's outer top (outer[-1]) over rim[0..2] to the cavity's top.
+    first_cap = len(profile) - len(cavity) - len(rim) - 1
+    labels[rim_boundary(profile, first_cap, len(rim) + 1):] = C
     return profile, labels
 
 

@@ -67,6 +67,26 @@ def boolean_cup(
     return Fixture(f"cup_r{radius}_t{tilt_deg}", mesh, _truth_from_tool(mesh, _tm(tool)))
 
 
+def rounded_rim_cup(*, radius=0.04, height=0.09, wall=0.006, base=0.008, segments=48) -> Fixture:
+    """A thick-walled cup whose rim is a half-round bead: a torus (revolved circle) on the wall's top.
+
+    Truth follows the definition of the rim: the bead's faces whose outward normal is
+    within 45 degrees of +z are rim (graspable); the bead's inner flank beyond that,
+    rolling down into the cavity, and the cavity tool's surface are contain.
+    """
+    r_bead = wall / 2
+    outer = mf.Manifold.cylinder(height, radius, radius, segments)
+    bead = mf.CrossSection.circle(r_bead, 24).translate((radius - r_bead, height)).revolve(segments)
+    tool = mf.Manifold.cylinder(height + 0.05 - base, radius - wall, radius - wall, segments).translate((0, 0, base))
+    mesh = _tm((outer + bead) - tool)
+    truth = _truth_from_tool(mesh, _tm(tool))
+    on_bead = _on_surface(mesh.triangles_center, _tm(bead))
+    c, n = mesh.triangles_center, mesh.face_normals  # manifold3d winds faces outwards
+    inward = np.einsum("ij,ij->i", n[:, :2], c[:, :2]) < 0
+    truth[on_bead & inward & (n[:, 2] < np.cos(np.radians(45)))] = C
+    return Fixture(f"rounded_rim_cup_w{wall}", mesh, truth)
+
+
 def mug_with_handle(segments: int = 40, handle_z: float = 0.055) -> Fixture:
     """A straight mug plus a torus handle kept as a separate component that overlaps the wall.
 

@@ -101,6 +101,42 @@ def test_rim_sheets_not_joined(bases):
     _check(f, Category.NONSTEM)
 
 
+def _rim_mask(f: fx.Fixture, top: float) -> np.ndarray:
+    """Faces on top of the rim: above `top`, material-outward normal within 45 degrees of +z
+    (manifold3d winds the fixtures outwards, so the face normal is the material-outward one)."""
+    c, n = f.mesh.triangles_center, f.mesh.face_normals
+    return (c[:, 2] > top - 1e-9) & (n[:, 2] > np.cos(np.radians(45)))
+
+
+@pytest.mark.parametrize("damage", ["clean", "inverted_normals", "duplicated_vertices"])
+def test_rounded_rim_is_graspable(damage):
+    # a thick (6 mm) wall with a half-round bead on top: the bead's inner half lies under the
+    # lid and sees only the lid and the cavity, yet a hand rests on it, so it is graspable
+    base = fx.rounded_rim_cup(wall=0.006)
+    f = _DAMAGE[damage](base)
+    rim = _rim_mask(base, 0.09)
+    inner_half = rim & (np.einsum("ij,ij->i", base.mesh.face_normals[:, :2], base.mesh.triangles_center[:, :2]) < 0)
+    assert inner_half.sum() >= 48
+    result = _check(f, Category.NONSTEM)
+    assert (result.labels[rim] == 1).all()
+    assert result.stats["rim_faces"] >= inner_half.sum()
+    # the bead's flank past 45 degrees rolls down into the cavity: contain, as the inner wall
+    flank = (base.truth == 2) & (base.mesh.triangles_center[:, 2] > 0.09)
+    assert flank.any() and (result.labels[flank] == 2).all()
+    if damage == "clean":
+        # without the rim rule the rays call the inner half of the bead contain
+        plain = label_faces(f.mesh, Category.NONSTEM, rim_max_angle_deg=0.0)
+        assert (plain.labels[inner_half] == 2).mean() > 0.9
+
+
+def test_flat_rim_of_thick_cup_is_graspable():
+    f = fx.boolean_cup(wall=0.008, base=0.01)
+    rim = _rim_mask(f, 0.095)
+    assert rim.sum() >= 48
+    result = _check(f, Category.NONSTEM)
+    assert (result.labels[rim] == 1).all()
+
+
 def test_handle_rising_above_the_rim():
     # the full hull's top then floats over the opening: a cut-off lid at the rim ring is found
     f = fx.mug_with_handle(handle_z=0.09)

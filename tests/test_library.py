@@ -114,11 +114,17 @@ def test_profile_is_a_simple_polygon(oid):
     pts, seg_labels = L.profile(oid)
     assert pts[0, 0] == 0 and pts[-1, 0] == 0 and (pts[1:-1, 0] > 0).all()
     assert len(seg_labels) == len(pts) - 1
-    # Labels: graspable from the underside to the rim's apex, then contain to the inner bottom.
+    # Labels: graspable from the underside over the whole rim, then contain to the inner bottom.
     change = np.flatnonzero(np.diff(seg_labels.astype(int)))
     assert len(change) == 1 and seg_labels[0] == 1 and seg_labels[-1] == 2
-    apex = change[0] + 1
-    assert pts[apex, 1] == pytest.approx(pts[:, 1].max(), abs=2e-4)
+    edge = change[0] + 1  # first contain segment: it starts at the rim's inner edge
+    up = L.segment_normals(pts)[:, 1]
+    cos45 = np.cos(np.radians(L.RIM_MAX_ANGLE_DEG))
+    top = int(np.argmax(pts[:, 1]))
+    assert edge > top, "the rim's apex (and the rim up to its inner edge) is graspable"
+    assert up[edge - 1] >= cos45 > up[edge], "boundary where the surface turns down past 45 degrees"
+    t = L.spec(oid).param("t")
+    assert pts[:, 1].max() - pts[edge, 1] <= 0.5 * t, "contain starts within the rim, not further down"
     closed = np.concatenate([pts, pts[:1]])
     segs = list(zip(closed[:-1], closed[1:]))
     for i in range(len(segs)):
@@ -199,6 +205,22 @@ def test_truth_labels(generated, oid):
     # Graspable faces include everything outside: the outermost faces at each height are graspable.
     assert lab[np.argmax(np.linalg.norm(m.triangles_center[:, :2], axis=1))] == 1
     assert (lab[m.triangles_center[:, 2] < 0.002] == 1).all(), "underside/foot is graspable"
+
+
+@pytest.mark.parametrize("oid", OPEN_IDS)
+def test_whole_rim_is_graspable(generated, oid):
+    """The rim's top (material-outward normal within 45 degrees of +z) is graspable; contain
+    starts right at its inner edge, where the surface turns down into the cavity."""
+    g = generated[oid]
+    m, lab = g.mesh, g.truth_labels
+    t = g.spec.wall_thickness
+    c, n = m.triangles_center, m.face_normals
+    near_top = c[:, 2] > m.bounds[1, 2] - t
+    rim = near_top & (n[:, 2] >= np.cos(np.radians(L.RIM_MAX_ANGLE_DEG)))
+    assert rim.sum() >= 2 * L.SECTIONS  # the cap's two upward rings (apex on both sides)
+    assert (lab[rim] == 1).all()
+    top_of_contain = m.vertices[m.faces[lab == 2]][:, :, 2].max()
+    assert top_of_contain > m.bounds[1, 2] - t, "contain reaches up to the rim's inner edge"
 
 
 def test_determinism():
