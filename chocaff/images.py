@@ -22,7 +22,12 @@ from chocaff.errors import ChocaffError
 
 cv2.setNumThreads(1)  # workers are processes; OpenCV's own threads only contend with them
 
+# zlib level 1 with the SUB row filter only: libpng's default tries every filter on every row,
+# which costs more than the compression itself (640x480 RGB: ~45 -> ~29 ms, uint16 depth ~19 -> ~7 ms,
+# files ~4% larger; measured by benchmarks/bench_render.py). Lossless and deterministic either way.
 _PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+if hasattr(cv2, "IMWRITE_PNG_FILTER"):  # OpenCV >= 4.10
+    _PNG_PARAMS += [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
 
 
 def encode_png(image: np.ndarray) -> bytes:
