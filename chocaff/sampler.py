@@ -14,6 +14,13 @@ Hand-held frames: the object centre is 0.4-1.5 m from the camera (configurable),
 every object point (and every arm point) is above the plane, and the pose is an
 "offering" pose: upright, the grasp's alignment angle turning the forearm towards
 the camera (annotation `initial_rotation`, always written), then a random tilt.
+Open containers (cups, glasses: `ObjectGeometry.open_top`) are, in most frames
+(`offer_share`), tilted with their opening toward the camera, as people hold a
+cup out to show it in CHOC: relative to the line of sight the object's z axis
+leans `offer_tilt_deg` toward the camera from the side-on view (measured from
+"up" = the support plane's normal, so the camera looks down into the cavity as
+it does on a table), with a small sideways roll; the rest keep the upright
+random tilt. Without this the cavity (class contain) is almost never seen.
 Table-top frames: the object stands upright on the plane (its bottom centre on
 the plane, its z axis along n), random yaw.
 
@@ -47,6 +54,12 @@ class SamplerConfig:
     yaw_deg: float = 30.0  # hand-held: random turn about the vertical, uniform +- this
     clearance_m: float = 0.03  # hand-held: lowest object point at least this far above the plane
     arm_leaves_frame: bool = True  # hand-held: the arm's far end lies outside the image (no cut-off arm in view)
+    offer_share: float = 0.95  # hand-held open containers: share of frames with the opening turned to the camera
+    offer_tilt_deg: tuple[float, float] = (25.0, 60.0)  # ... lean toward the camera from the side-on view
+    offer_roll_deg: float = 20.0  # ... sideways swing of that lean about the line of sight, uniform +- this
+    offer_max_tilt_deg: float = 70.0  # ... never more than this from upright (the support plane's normal)
+    offer_yaw_deg: float = 60.0  # ... turn about the object axis, uniform +- this: wider, so the forearm can swing
+    #     to the side (a wrist turn) rather than only dip under the cup as the opening leans toward the camera
     max_tries: int = 400
 
     def to_json(self) -> dict:
@@ -60,14 +73,15 @@ class ObjectGeometry:
     object_id: int
     points: np.ndarray  # (N, 3)
     height: float
+    open_top: bool = False  # an open container (cup, glass): hand-held poses show its opening to the camera
 
     @classmethod
-    def from_mesh(cls, object_id: int, mesh) -> "ObjectGeometry":
+    def from_mesh(cls, object_id: int, mesh, open_top: bool = False) -> "ObjectGeometry":
         try:
             pts = np.asarray(mesh.convex_hull.vertices, dtype=np.float64)
         except Exception:  # degenerate meshes: fall back to the bounding box corners
             pts = np.asarray(trimesh_bounds_corners(mesh.bounds))
-        return cls(int(object_id), pts, float(mesh.bounds[1][2] - mesh.bounds[0][2]))
+        return cls(int(object_id), pts, float(mesh.bounds[1][2] - mesh.bounds[0][2]), bool(open_top))
 
 
 def trimesh_bounds_corners(bounds: np.ndarray) -> np.ndarray:
@@ -132,6 +146,31 @@ def clip_fraction(uv: np.ndarray, width: int, height: int, margin: float = 0.0) 
     return max(0.0, 1.0 - inside / area)
 
 
+def rotation_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking unit vector a onto unit vector b (keeps the turn about a as it was)."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    axis = np.cross(a, b)
+    s, c = float(np.linalg.norm(axis)), float(np.clip(a @ b, -1.0, 1.0))
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        perp = np.cross(a, [1.0, 0, 0] if abs(a[0]) < 0.9 else [0, 1.0, 0])
+        return Rotation.from_rotvec(math.pi * perp / np.linalg.norm(perp)).as_matrix()
+    return Rotation.from_rotvec(axis / s * math.atan2(s, c)).as_matrix()
+
+
+def offer_axis(to_camera: np.ndarray, up: np.ndarray, lean: float, roll: float) -> np.ndarray:
+    """The object's z axis leaning `lean` (rad) from the side-on view toward the camera, swung by `roll` about the
+    line of sight. Side-on is `up` made perpendicular to the line of sight, so the angle between the result and
+    the direction to the camera is 90 deg - lean whatever the elevation: that angle decides how much of the
+    opening is seen."""
+    c = np.asarray(to_camera, dtype=np.float64) / np.linalg.norm(to_camera)
+    side = np.asarray(up, dtype=np.float64) - (np.asarray(up) @ c) * c
+    side /= np.linalg.norm(side)
+    z = math.cos(lean) * side + math.sin(lean) * c
+    return Rotation.from_rotvec(c * roll).as_matrix() @ z
+
+
 def _pixel_ray(u: float, v: float, k: Intrinsics) -> np.ndarray:
     """Unit ray (Blender world) through pixel position (u, v): x right, y forward, z up."""
     d = np.array([(u - k.cx) / k.fx, 1.0, -(v - k.cy) / k.fy])
@@ -188,38 +227,69 @@ def sample_hand_pose(rng: np.random.Generator, obj: ObjectGeometry, *, grasp_id:
     (config.arm_leaves_frame) the arm's far end must be out of view, so the arm enters from the border."""
     k = intrinsics
     centre = np.array([0.0, 0.0, obj.height / 2])
+    up = plane_normal(camera_pitch_deg)
     ends = arm_end_points(hand_points) if config.arm_leaves_frame else np.zeros((0, 3))
-    for tries in range(1, config.max_tries + 1):
+    rejected: dict[str, int] = {}
+
+    def reject(why: str) -> None:
+        rejected[why] = rejected.get(why, 0) + 1
+
+    # Decided once per frame, not per try: offering poses are rejected more often (the forearm dips toward the
+    # plane), so a per-try draw would leave far fewer of them than offer_share. They get 3/4 of max_tries; then
+    # the frame falls back to the upright pose, with the full max_tries, rather than fail.
+    offering = obj.open_top and rng.uniform() < config.offer_share
+    offer_tries = config.max_tries * 3 // 4 if offering else 0
+    for tries in range(1, offer_tries + config.max_tries + 1):
         d = rng.uniform(*config.hand_distance_m)
         u, v = rng.uniform(0, k.width), rng.uniform(0, k.height)
         yaw = math.radians(rng.uniform(-config.yaw_deg, config.yaw_deg))
         tx = math.radians(rng.uniform(-config.tilt_deg, config.tilt_deg))
         ty = math.radians(rng.uniform(-config.tilt_deg, config.tilt_deg))
-        rot = Rotation.from_euler("zxy", [yaw, tx, ty]).as_matrix()
-        # world_from_pose = T R; the object's centre (after the alignment Rz, which keeps the axis) lands on the ray.
         target = _pixel_ray(u, v, k) * d
+        offer = tries <= offer_tries
+        if offer:  # the opening toward the camera: lean the z axis into the line of sight, then a wider yaw
+            lean = math.radians(rng.uniform(*config.offer_tilt_deg))
+            roll = math.radians(rng.uniform(-config.offer_roll_deg, config.offer_roll_deg))
+            z = offer_axis(-target, up, lean, roll)
+            if math.degrees(math.acos(float(np.clip(z @ up, -1.0, 1.0)))) > config.offer_max_tilt_deg:
+                reject("too steep")
+                continue
+            yaw = math.radians(rng.uniform(-config.offer_yaw_deg, config.offer_yaw_deg))
+            rot = rotation_between(np.array([0.0, 0.0, 1.0]), z) @ rotation_z(yaw)[:3, :3]
+        else:
+            rot = Rotation.from_euler("zxy", [yaw, tx, ty]).as_matrix()
+        # world_from_pose = T R; the object's centre (after the alignment Rz, which keeps the axis) lands on the ray.
         loc = target - rot @ centre
         a = _annotation(background, obj.object_id, rigid(rot, loc), grasp_id, float(alignment_angle))
         world, uv = _object_view(a, obj, k)
         if not np.isfinite(uv).all():
+            reject("behind the camera")
             continue
         clip = clip_fraction(uv, k.width, k.height, config.margin_px if config.max_clip == 0 else 0.0)
         if clip > config.max_clip + 1e-9:
+            reject("clipped")
             continue
         low = float(height_above_plane(world, camera_height_m, camera_pitch_deg).min())
         if low < config.clearance_m:
+            reject("object below the plane")
             continue
         if len(hand_points):
             hand_world = transform(rigid(rot, loc) @ rotation_z(alignment_angle), hand_points)
             if height_above_plane(hand_world, camera_height_m, camera_pitch_deg).min() < 0.0:
+                reject("arm below the plane")
                 continue
         if len(ends) and not leaves_frame(transform(world_to_camera(rigid(rot, loc) @ rotation_z(alignment_angle)),
                                                     ends), k):
+            reject("arm end in view")
             continue
-        return PosePlan(a, "hand", float(d), float(clip), low, tries,
-                        {"tilt_deg": [math.degrees(tx), math.degrees(ty)], "yaw_deg": math.degrees(yaw)})
+        view = math.degrees(math.acos(float(np.clip(rot[:, 2] @ (-target / d), -1.0, 1.0))))
+        params = {"yaw_deg": math.degrees(yaw), "offer": bool(offer), "view_angle_deg": view}
+        params.update({"offer_tilt_deg": math.degrees(lean), "offer_roll_deg": math.degrees(roll)} if offer
+                      else {"tilt_deg": [math.degrees(tx), math.degrees(ty)]})
+        return PosePlan(a, "hand", float(d), float(clip), low, tries, params)
     raise ChocaffError(f"no hand-held pose for object {obj.object_id} (grasp {grasp_id}) on {background} within "
-                       f"{config.max_tries} tries (distance {config.hand_distance_m} m, max clip {config.max_clip})")
+                       f"{offer_tries + config.max_tries} tries (distance {config.hand_distance_m} m, max clip {config.max_clip}; "
+                       f"rejected: {', '.join(f'{k} {v}' for k, v in sorted(rejected.items()))})")
 
 
 def sample_table_pose(rng: np.random.Generator, obj: ObjectGeometry, *, background: str, camera_height_m: float,

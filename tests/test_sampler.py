@@ -134,3 +134,53 @@ def test_table_poses_stay_in_the_support_rows_of_every_bundled_photo():
                 base = project_points(transform(camera_from_object(plan.annotation), [[0.0, 0.0, 0.0]]), K.matrix())[0]
                 assert bg.support_rows[0] * K.height - 1e-6 <= base[1] <= bg.support_rows[1] * K.height + 1e-6
                 assert plan.clip_fraction == 0.0
+
+
+def _view_angle(a, obj):
+    """Angle (deg) between the object's z axis and the direction from its centre to the camera."""
+    m = world_from_object(a)
+    centre = transform(m, [[0, 0, obj.height / 2]])[0]
+    return math.degrees(math.acos(np.clip(m[:3, 2] @ (-centre / np.linalg.norm(centre)), -1, 1)))
+
+
+def test_open_containers_are_offered_with_the_opening_toward_the_camera():
+    open_cup = ObjectGeometry(OBJ.object_id, OBJ.points, OBJ.height, open_top=True)
+    kw = dict(grasp_id=42, alignment_angle=1.25, hand_points=ARM_POINTS, background="000003.png",
+              camera_height_m=0.45, camera_pitch_deg=20.0, intrinsics=K)
+    cfg = SamplerConfig()
+    opened, closed, upright, offered = [], [], [], 0
+    for seed in range(80):
+        plan = sample_hand_pose(np.random.default_rng(seed), open_cup, config=cfg, **kw)
+        a = plan.annotation
+        view = _view_angle(a, open_cup)
+        assert view == pytest.approx(plan.params["view_angle_deg"], abs=1e-6)
+        opened.append(view)
+        offered += plan.params["offer"]
+        # every guarantee still holds for the tilted poses
+        assert 0.4 <= plan.distance_m <= 1.5
+        assert _independent_clip(a, margin=cfg.margin_px)[0] <= 1e-9
+        assert height_above_plane(transform(world_from_object(a), OBJ.points), 0.45, 20.0).min() >= cfg.clearance_m - 1e-9
+        assert height_above_plane(transform(world_from_object(a), ARM_POINTS), 0.45, 20.0).min() >= 0
+        up = plane_normal(20.0)  # never tipped past offer_max_tilt_deg from upright
+        assert math.degrees(math.acos(np.clip(world_from_object(a)[:3, 2] @ up, -1, 1))) <= cfg.offer_max_tilt_deg + 1e-6
+        ends_cam = transform(world_to_camera(world_from_object(a)), arm_end_points(ARM_POINTS))
+        assert leaves_frame(ends_cam, K)
+        closed.append(_view_angle(sample_hand_pose(np.random.default_rng(seed), OBJ, config=cfg, **kw).annotation, OBJ))
+        upright.append(not plan.params["offer"])
+    opened, closed, upright = np.array(opened), np.array(closed), np.array(upright)
+    assert (opened < 70).mean() >= 0.6  # the cavity faces the camera in most frames ...
+    assert upright.any() and (opened[upright] > 60).all()  # ... some upright/side views remain
+    assert 0.75 <= offered / len(opened) <= 0.99  # about offer_share (0.95), less the fallbacks
+    assert (closed < 70).mean() <= 0.1  # boxes (open_top False) keep the upright offering pose
+
+
+def test_offering_is_deterministic_and_boxes_draw_as_before():
+    open_cup = ObjectGeometry(OBJ.object_id, OBJ.points, OBJ.height, open_top=True)
+    kw = dict(grasp_id=3, alignment_angle=-0.5, hand_points=ARM_POINTS, background="000001.png",
+              camera_height_m=0.5, camera_pitch_deg=20.0, intrinsics=K)
+    assert sample_hand_pose(np.random.default_rng(4), open_cup, **kw) == sample_hand_pose(np.random.default_rng(4),
+                                                                                         open_cup, **kw)
+    # a closed object never draws the offer choice: its poses do not depend on offer_share
+    a = sample_hand_pose(np.random.default_rng(4), OBJ, config=SamplerConfig(offer_share=0.0), **kw).annotation
+    b = sample_hand_pose(np.random.default_rng(4), OBJ, config=SamplerConfig(offer_share=1.0), **kw).annotation
+    assert a == b
