@@ -26,6 +26,18 @@ app = typer.Typer(
 
 #: Subcommand modules, in the order `--help` lists them (data flow order).
 COMMAND_MODULES: tuple[str, ...] = (
+    "label_mesh",
+    "library",
+    "grasps",
+    "render",
+    "split",
+    "crop",
+    "export",
+    "check",
+    "preview",
+    "train",
+    "evaluate",
+    "predict",
 )
 
 

@@ -1,0 +1,15 @@
+"""Shared guard for the commands that need the [train] extra."""
+
+from __future__ import annotations
+
+from chocaff.errors import ChocaffError
+
+
+def require_torch() -> None:
+    """A one-line error instead of an ImportError traceback when torch/torchvision are missing."""
+    try:
+        import torch  # noqa: F401
+        import torchvision  # noqa: F401
+    except ImportError as exc:
+        raise ChocaffError(f"this command needs the [train] extra ({exc.name} is not installed): "
+                           "pip install 'chocaff[train]'") from None

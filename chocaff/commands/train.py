@@ -1,0 +1,51 @@
+"""`chocaff train`: train ACANet (or the RN18-U baseline) on a chocaff dataset."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("train")
+    def train(
+        dataset: Path = typer.Argument(..., help="Dataset root (holds dataset.json and the split manifests)."),
+        out: Path = typer.Option(..., "--out", help="Run folder: checkpoints, config.json, log.jsonl."),
+        size: int = typer.Option(480, "--size", help="Network input side in pixels (multiple of 32; 480 in the thesis)."),
+        crop: int = typer.Option(480, "--crop", help="Thesis crop window side in frame pixels, resized to --size."),
+        epochs: int = typer.Option(100, "--epochs", help="Maximum number of epochs."),
+        batch_size: int = typer.Option(2, "--batch-size"),
+        lr: float = typer.Option(0.001, "--lr", help="Initial SGD learning rate (halved on validation-mIoU plateaus)."),
+        workers: int = typer.Option(2, "--workers", help="DataLoader worker processes (0: load in the main process)."),
+        threads: int = typer.Option(0, "--threads", help="Torch CPU threads (0: min(cores, 8))."),
+        model: str = typer.Option("acanet", "--model", help="acanet | rn18u"),
+        pretrained: bool = typer.Option(False, "--pretrained", help="ImageNet encoder weights if in the local torch cache."),
+        resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from last.pt."),
+        seed: int = typer.Option(0, "--seed"),
+        device: str = typer.Option("auto", "--device", help="auto | cpu | cuda"),
+        max_steps: int = typer.Option(0, "--max-steps", help="Stop after this many optimiser steps (0: no limit)."),
+        w_object: float = typer.Option(1.0, "--w-object", help="Weight of the object BCE term."),
+        w_arm: float = typer.Option(1.0, "--w-arm", help="Weight of the arm BCE term."),
+        lr_patience: int = typer.Option(3, "--lr-patience", help="Epochs without better val mIoU before halving lr."),
+        early_stop: int = typer.Option(10, "--early-stop", help="Epochs without better val mIoU before stopping."),
+        progress: bool = typer.Option(True, "--progress/--no-progress"),
+    ) -> None:
+        """Train on the training split, select on validation mIoU; writes best.pt, last.pt and log.jsonl."""
+        from chocaff.commands._torch import require_torch
+
+        require_torch()
+        import warnings
+
+        from chocaff.acanet.trainer import TrainConfig, train as run_training
+
+        cfg = TrainConfig(data=str(dataset), out=str(out), model=model, size=size, crop=crop, epochs=epochs,
+                          batch_size=batch_size, lr=lr, workers=workers, threads=threads, pretrained=pretrained,
+                          seed=seed, device=device, max_steps=max_steps, w_object=w_object, w_arm=w_arm,
+                          lr_patience=lr_patience, early_stop=early_stop, progress=progress)
+        with warnings.catch_warnings():
+            warnings.simplefilter("always")
+            warnings.showwarning = lambda msg, *a, **k: typer.echo(f"warning: {msg}", err=True)
+            result = run_training(cfg, resume=resume, echo=typer.echo)
+        typer.echo(f"done: {result.epochs} epochs, {result.steps} steps, stopped by {result.stopped}; "
+                   f"best val mIoU {result.best_miou:.2f} (epoch {result.best_epoch}) -> {result.out / 'best.pt'}")
