@@ -18,15 +18,19 @@ def alpha_composite(rgba: np.ndarray, background: np.ndarray) -> np.ndarray:
     """Straight (non-premultiplied) RGBA uint8 over an RGB uint8 photo of the same size -> RGB uint8."""
     if rgba.shape[:2] != background.shape[:2] or rgba.shape[2] != 4 or background.shape[2] != 3:
         raise ValueError(f"cannot composite {rgba.shape} over {background.shape}")
-    alpha = rgba[:, :, 3]
     out = background.copy()
+    x, y, w, h = cv2.boundingRect(np.ascontiguousarray(rgba[:, :, 3]))  # only the covered box needs work
+    if w == 0 or h == 0:
+        return out
+    layer, under = rgba[y:y + h, x:x + w], out[y:y + h, x:x + w]
+    alpha = layer[:, :, 3]
     full = alpha == 255
-    out[full] = rgba[full, :3]
+    under[full] = layer[full, :3]
     part = (alpha > 0) & ~full
     if part.any():  # only the partly covered pixels need arithmetic
         a = alpha[part].astype(np.float32)[:, None] / 255.0
-        mix = rgba[part, :3].astype(np.float32) * a + background[part].astype(np.float32) * (1.0 - a)
-        out[part] = np.clip(np.rint(mix), 0, 255).astype(np.uint8)
+        mix = layer[part, :3].astype(np.float32) * a + under[part].astype(np.float32) * (1.0 - a)
+        under[part] = np.clip(np.rint(mix), 0, 255).astype(np.uint8)
     return out
 
 
@@ -82,17 +86,18 @@ def colour_matrix(params: dict, mean: float) -> np.ndarray:
 
 def apply_randomisation(rgb: np.ndarray, params: dict) -> np.ndarray:
     """Colour jitter (one affine colour map), then optional Gaussian blur, then Gaussian noise."""
-    img = cv2.transform(rgb.astype(np.float32), colour_matrix(params, float(rgb.mean())).astype(np.float32))
+    mean = sum(cv2.mean(rgb)[:3]) / 3.0  # all pixels and channels (OpenCV's sum: ~5x faster than numpy's)
+    img = cv2.transform(rgb.astype(np.float32), colour_matrix(params, mean).astype(np.float32))
     if params["blur_sigma"] > 0:
         img = cv2.GaussianBlur(img, (0, 0), params["blur_sigma"])
+    noise = np.zeros(img.shape, np.float32)
     if params["noise_sigma"] > 0:
         # OpenCV's generator (seeded per frame from the recorded noise_seed) is ~5x faster than numpy's here
-        noise = np.empty(img.shape, np.float32)
         cv2.setRNGSeed(int(params["noise_seed"]))
         sigma = float(params["noise_sigma"])
         cv2.randn(noise.reshape(-1), 0.0, sigma)  # one flat channel: a scalar sigma would reach channel 0 only
-        img += noise
-    return np.clip(np.rint(img), 0, 255).astype(np.uint8)
+    # add, round half to even, saturate to 0..255 and convert in one pass (== clip(rint(img + noise)))
+    return cv2.add(img, noise, dtype=cv2.CV_8U)
 
 
 def contact_shadow(photo: np.ndarray, footprint_uv: np.ndarray, *, strength: float = 0.45,

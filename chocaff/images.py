@@ -28,6 +28,10 @@ cv2.setNumThreads(1)  # workers are processes; OpenCV's own threads only contend
 _PNG_PARAMS = [cv2.IMWRITE_PNG_COMPRESSION, 1]
 if hasattr(cv2, "IMWRITE_PNG_FILTER"):  # OpenCV >= 4.10
     _PNG_PARAMS += [cv2.IMWRITE_PNG_FILTER, cv2.IMWRITE_PNG_FILTER_SUB]
+# Colour photos (8-bit, 3 channels): zlib's run-length strategy on top (distance-1 matches only) skips the
+# match search that a noisy, randomised RGB frame never profits from: ~14 -> ~9 ms and ~5% smaller files.
+# Depth and masks keep the default strategy (their long runs compress better with real matches).
+_PNG_PARAMS_RGB = _PNG_PARAMS + [cv2.IMWRITE_PNG_STRATEGY, cv2.IMWRITE_PNG_STRATEGY_RLE]
 
 
 def encode_png(image: np.ndarray) -> bytes:
@@ -37,7 +41,8 @@ def encode_png(image: np.ndarray) -> bytes:
         image = image[:, :, ::-1]  # OpenCV stores BGR
     elif image.ndim == 3 and image.shape[2] == 4:
         image = image[:, :, [2, 1, 0, 3]]
-    ok, buf = cv2.imencode(".png", image, _PNG_PARAMS)
+    rgb8 = image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8
+    ok, buf = cv2.imencode(".png", image, _PNG_PARAMS_RGB if rgb8 else _PNG_PARAMS)
     if not ok:
         raise ChocaffError(f"cannot encode a {image.dtype} image of shape {image.shape} as PNG")
     return buf.tobytes()

@@ -255,7 +255,7 @@ class NewFrameJob:
 
         lighting = _draw_lighting(rng)
         items = self._rgb_items(a, lm, grasp, hand_mesh, views["cam_object"], views["cam_hand"])
-        rgba = self._rgb.render(items, lighting)
+        rgba = self._rgb.render(items, lighting, regions=views["instance"])  # AA on object/arm edges too
         photo = self._photo(bg.name)
         shadow = None
         if grasp is None:  # standing on the support plane: a soft contact shadow under the footprint

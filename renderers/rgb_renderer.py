@@ -12,9 +12,21 @@ for glass. This module swaps pyrender's module-level glBlendFunc for
 glBlendFuncSeparate(src, dst, ONE, ONE_MINUS_SRC_ALPHA): colours blend as
 before, alpha composes with the "over" operator. Rendered over transparent
 black, the framebuffer then holds premultiplied colour and true coverage
-(multisampled edges included), so straight rgb = colour / alpha.
+(edges included), so straight rgb = colour / alpha.
 `render_over` draws directly over a uniform colour: the reference the tests
 compare the compositing against.
+
+Anti-aliasing without multisampling. pyrender's offscreen framebuffer is 4x
+multisampled, which under Mesa llvmpipe (CPU rasterising) doubles the cost of
+the pass; it also reads back and linearises a depth image this module never
+uses. `_single_sample_offscreen` swaps, on this renderer's instance only,
+pyrender's framebuffer set-up for a single-sample one and its read-back for an
+RGBA-only read. The silhouette over the photo is then anti-aliased by
+`feather_silhouette`: in the one-pixel band on both sides of the coverage edge
+the premultiplied RGBA is replaced by its 3x3 binomial blur, an alpha ramp of
+about one pixel (0.75 inside, 0.25 outside a straight edge) that keeps the
+covered area and takes the colour from the object's own edge pixels. Labels are
+unaffected (they come from the exact label renderer).
 
 Deterministic: lights come from the caller's numpy Generator; textures from the
 material's seed.
@@ -27,6 +39,7 @@ import zlib
 from dataclasses import dataclass
 from typing import Sequence
 
+import cv2
 import numpy as np
 import trimesh
 
@@ -197,6 +210,127 @@ def _patch_alpha_blending() -> None:
     prr.glBlendFunc = blend
 
 
+def _single_sample_offscreen(renderer) -> None:
+    """Give one pyrender `Renderer` instance a single-sample main framebuffer and an RGBA-only read-back.
+
+    pyrender draws into `_main_fb_ms` and resolves it into `_main_fb`; pointing both at one single-sample
+    framebuffer removes the multisampling and the resolve blit. The read returns (rgba, None): no depth
+    read-back and no per-pixel depth linearisation. Only EGL (framebuffer) rendering goes through these."""
+    import types
+
+    from OpenGL import GL
+
+    def configure(self) -> None:
+        w, h = self.viewport_width, self.viewport_height
+        if self._main_fb is not None and self._main_fb_dims != (w, h):
+            self._delete_main_framebuffer()
+        if self._main_fb is None:
+            cb, db = GL.glGenRenderbuffers(2)
+            GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, cb)
+            GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_RGBA8, w, h)
+            GL.glBindRenderbuffer(GL.GL_RENDERBUFFER, db)
+            GL.glRenderbufferStorage(GL.GL_RENDERBUFFER, GL.GL_DEPTH_COMPONENT24, w, h)
+            fb = GL.glGenFramebuffers(1)
+            GL.glBindFramebuffer(GL.GL_DRAW_FRAMEBUFFER, fb)
+            GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_COLOR_ATTACHMENT0, GL.GL_RENDERBUFFER, cb)
+            GL.glFramebufferRenderbuffer(GL.GL_DRAW_FRAMEBUFFER, GL.GL_DEPTH_ATTACHMENT, GL.GL_RENDERBUFFER, db)
+            self._main_fb = self._main_fb_ms = fb
+            self._main_cb = self._main_cb_ms = cb
+            self._main_db = self._main_db_ms = db
+            self._main_fb_dims = (w, h)
+
+    def delete(self) -> None:
+        if self._main_fb is not None:
+            GL.glDeleteFramebuffers(1, [self._main_fb])
+            GL.glDeleteRenderbuffers(2, [self._main_cb, self._main_db])
+        self._main_fb = self._main_cb = self._main_db = None
+        self._main_fb_ms = self._main_cb_ms = self._main_db_ms = None
+        self._main_fb_dims = (None, None)
+
+    def read(self, scene, flags):
+        w, h = self._main_fb_dims
+        GL.glBindFramebuffer(GL.GL_READ_FRAMEBUFFER, self._main_fb)
+        GL.glPixelStorei(GL.GL_PACK_ALIGNMENT, 1)
+        rgba = np.empty((h, w, 4), np.uint8)
+        GL.glReadPixels(0, 0, w, h, GL.GL_RGBA, GL.GL_UNSIGNED_BYTE, rgba)
+        return rgba[::-1], None
+
+    renderer._configure_main_framebuffer = types.MethodType(configure, renderer)
+    renderer._delete_main_framebuffer = types.MethodType(delete, renderer)
+    renderer._read_main_framebuffer = types.MethodType(read, renderer)
+
+
+def _edge_band(img: np.ndarray, border: int) -> np.ndarray:
+    """Pixels whose 3x3 neighbourhood holds more than one value of `img` (uint8)."""
+    kernel = np.ones((3, 3), np.uint8)
+    return cv2.dilate(img, kernel, borderType=border) != cv2.erode(img, kernel, borderType=border)
+
+
+def feather_silhouette(fb: np.ndarray, regions: np.ndarray | None = None,
+                       background: Sequence[float] | None = None) -> np.ndarray:
+    """(H, W, 4) uint8 single-sample framebuffer -> a copy with anti-aliased edges (pure, deterministic).
+
+    Silhouette (the edge of `alpha > 0`): the staircase is replaced by an estimate of each edge pixel's
+    true coverage. The binary coverage is smoothed (Gaussian, sigma 1.5 px), whose 0.5 level line runs
+    through the middle of the stairs; the signed distance of a pixel centre to that line, f - 0.5 over
+    the gradient's length, gives coverage 0.5 + distance, clamped to [0.5, 1] for covered pixels and
+    [0, 0.5] for the others (a sample at the centre says which half the true coverage is in, and thin
+    parts do not vanish). Covered pixels keep their colour; uncovered ones take their covered
+    neighbours' average (premultiplied 3x3 blur over the blurred coverage).
+    Boundaries between the values of the optional (H, W) `regions` image (object/arm ids from the label
+    renderer: occlusion edges inside the silhouette, where both sides are opaque) get a 3x3 binomial blur.
+    `fb` holds premultiplied colour (drawn over transparent black), or colour drawn over the uniform
+    `background` (0..1 RGB), converted to premultiplied in the edge band and back, so that `render_over`
+    and compositing `render` agree."""
+    a8 = fb[:, :, 3]
+    cover = (a8 > 0).view(np.uint8)
+    x, y, w, h = cv2.boundingRect(cover)
+    out = fb.copy()
+    if w == 0 or h == 0:
+        return out
+    H, W = cover.shape
+    x0, y0, x1, y1 = max(x - 4, 0), max(y - 4, 0), min(x + w + 4, W), min(y + h + 4, H)
+    m = cover[y0:y1, x0:x1]
+    band = _edge_band(m, cv2.BORDER_REPLICATE)
+    inner = None
+    if regions is not None:
+        if regions.shape != cover.shape:
+            raise ValueError(f"regions {regions.shape} do not match the framebuffer {fb.shape}")
+        inner = _edge_band(np.ascontiguousarray(regions[y0:y1, x0:x1], dtype=np.uint8), cv2.BORDER_REPLICATE)
+        inner &= ~band
+        inner &= m.astype(bool)
+    sel = band if inner is None else band | inner
+    ys, xs = np.nonzero(sel)
+    if len(ys) == 0:
+        return out
+    roi8 = fb[y0:y1, x0:x1]
+    bg = None
+    if background is None:
+        near = cv2.GaussianBlur(roi8, (3, 3), 0, borderType=cv2.BORDER_REPLICATE)[ys, xs].astype(np.float32)
+        px = roi8[ys, xs].astype(np.float32)
+    else:  # colour over bg -> premultiplied, c - (1 - a) * bg (the reference path; speed does not matter)
+        bg = np.asarray(background, np.float32)[:3] * 255.0
+        pre = roi8.astype(np.float32)
+        pre[:, :, :3] -= (1.0 - pre[:, :, 3:] / 255.0) * bg
+        near = cv2.GaussianBlur(pre, (3, 3), 0, borderType=cv2.BORDER_REPLICATE)[ys, xs]
+        px = pre[ys, xs]
+    mf = m.astype(np.float32)
+    f = cv2.GaussianBlur(mf, (0, 0), 1.5, borderType=cv2.BORDER_REPLICATE)
+    gx = cv2.Sobel(f, cv2.CV_32F, 1, 0, ksize=3, scale=0.125, borderType=cv2.BORDER_REPLICATE)[ys, xs]
+    gy = cv2.Sobel(f, cv2.CV_32F, 0, 1, ksize=3, scale=0.125, borderType=cv2.BORDER_REPLICATE)[ys, xs]
+    near_cover = cv2.GaussianBlur(mf, (3, 3), 0, borderType=cv2.BORDER_REPLICATE)[ys, xs]
+    covered = m[ys, xs] > 0
+    cov = 0.5 + (f[ys, xs] - 0.5) / np.maximum(np.hypot(gx, gy), 1e-3)
+    cov = np.where(covered, np.clip(cov, 0.5, 1.0), np.clip(cov, 0.0, 0.5))
+    on_band = band[ys, xs]
+    res = np.where(covered[:, None], px * cov[:, None], near * (cov / np.maximum(near_cover, 1e-6))[:, None])
+    res = np.where(on_band[:, None], res, near)  # off the silhouette band: an inner (region) edge
+    if bg is not None:
+        res[:, :3] += (1.0 - res[:, 3:] / 255.0) * bg
+    out[y0 + ys, x0 + xs] = np.clip(np.rint(res), 0, 255).astype(np.uint8)
+    return out
+
+
 class RgbRenderer:
     """pyrender scene kept across frames: meshes are uploaded once per key; poses and lights change."""
 
@@ -214,6 +348,7 @@ class RgbRenderer:
             self._renderer = pyrender.OffscreenRenderer(intrinsics.width, intrinsics.height)
         except Exception as exc:
             raise ChocaffError(f"cannot create an offscreen {self.platform} renderer ({exc.__class__.__name__}: {exc})") from None
+        _single_sample_offscreen(self._renderer._renderer)
         self._scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[0.3, 0.3, 0.3])
         cam = pyrender.IntrinsicsCamera(intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, znear=znear, zfar=zfar)
         self._scene.add(cam, pose=np.eye(4))
@@ -266,31 +401,37 @@ class RgbRenderer:
             self._nodes.append(scene.add(light, pose=_light_pose(np.asarray(spec.direction))))
         scene.ambient_light = np.asarray(lighting.key.colour) * lighting.ambient
 
-    def _draw(self, bg: Sequence[float]) -> np.ndarray:
-        """(H, W, 4) uint8 framebuffer: colour blended over `bg`, alpha composed over 0."""
+    def _draw(self, bg: Sequence[float], regions: np.ndarray | None = None) -> np.ndarray:
+        """(H, W, 4) uint8 framebuffer: colour blended over `bg`, alpha composed over 0; edges feathered."""
         self._scene.bg_color = np.array([*map(float, bg), 0.0])
         flags = self._pyrender.RenderFlags.SKIP_CULL_FACES | self._pyrender.RenderFlags.RGBA
         colour, _ = self._renderer.render(self._scene, flags=flags)
-        return colour
+        return feather_silhouette(colour, regions, background=bg if any(bg) else None)
 
     def render_over(self, items: Sequence[RgbItem], lighting: Lighting, colour: Sequence[float]) -> np.ndarray:
         """(H, W, 3) uint8: the items drawn directly over a uniform colour (0..1); a reference for the alpha."""
         self._setup(items, lighting)
-        return self._draw(colour)[:, :, :3].copy()
+        return np.ascontiguousarray(self._draw(colour)[:, :, :3])
 
-    def render(self, items: Sequence[RgbItem], lighting: Lighting) -> np.ndarray:
-        """(H, W, 4) uint8 straight-alpha RGBA of the items under `lighting` (background alpha 0)."""
+    def render(self, items: Sequence[RgbItem], lighting: Lighting, regions: np.ndarray | None = None) -> np.ndarray:
+        """(H, W, 4) uint8 straight-alpha RGBA of the items under `lighting` (background alpha 0). `regions`:
+        an optional (H, W) id image of the same view (the label renderer's instances) whose boundaries are
+        anti-aliased as well as the silhouette."""
         self._setup(items, lighting)
-        fb = self._draw((0.0, 0.0, 0.0))
-        alpha = fb[:, :, 3]
+        fb = self._draw((0.0, 0.0, 0.0), regions)
         out = np.zeros_like(fb)
+        x, y, w, h = cv2.boundingRect(np.ascontiguousarray(fb[:, :, 3]))  # only the covered box needs work
+        if w == 0 or h == 0:
+            return out
+        src, dst = fb[y:y + h, x:x + w], out[y:y + h, x:x + w]
+        alpha = src[:, :, 3]
         full = alpha == 255
-        out[full] = fb[full]
+        dst[full] = src[full]
         part = (alpha > 0) & ~full
-        if part.any():  # un-premultiply the partly covered pixels only (glass, edges)
+        if part.any():  # un-premultiply the partly covered pixels only (glass, feathered edges)
             a = alpha[part].astype(np.float32)[:, None]
-            out[part, :3] = np.clip(np.rint(fb[part, :3].astype(np.float32) * 255.0 / a), 0, 255).astype(np.uint8)
-            out[part, 3] = alpha[part]
+            dst[part, :3] = np.clip(np.rint(src[part, :3].astype(np.float32) * 255.0 / a), 0, 255).astype(np.uint8)
+            dst[part, 3] = alpha[part]
         return out
 
     def close(self) -> None:

@@ -152,3 +152,74 @@ def test_glass_refraction_and_contact_shadow_touch_only_their_region():
     foot = np.array([[60.0, 100.0], [100.0, 100.0], [100.0, 110.0], [60.0, 110.0]])
     shaded = contact_shadow(flat, foot, strength=0.5)
     assert shaded[105, 80].mean() < 120 and shaded[20, 20].tolist() == [150, 150, 150]
+
+
+def _half_plane(h: int, w: int, slope: float, offset: float, ss: int = 1) -> np.ndarray:
+    """Coverage of the half-plane y > slope * x + offset per pixel, from ss x ss samples (ss=1: the centre)."""
+    s = (np.arange(ss) + 0.5) / ss
+    ys = (np.arange(h)[:, None] + s[None, :]).reshape(-1)
+    xs = (np.arange(w)[:, None] + s[None, :]).reshape(-1)
+    inside = ys[:, None] > slope * xs[None, :] + offset
+    return inside.reshape(h, ss, w, ss).mean(axis=(1, 3))
+
+
+def test_feather_silhouette_recovers_edge_coverage_without_multisampling():
+    from renderers.rgb_renderer import feather_silhouette
+
+    h, w = 40, 120
+    binary = _half_plane(h, w, 0.12, 12.3)  # a shallow edge: the worst staircase
+    truth = _half_plane(h, w, 0.12, 12.3, ss=16)
+    fb = np.zeros((h, w, 4), np.uint8)
+    fb[binary > 0] = [200, 120, 40, 255]  # premultiplied, opaque
+    out = feather_silhouette(fb)
+    a = out[:, :, 3] / 255.0
+    edge = (truth > 0.02) & (truth < 0.98)
+    err_binary = np.abs(binary - truth)[edge].mean()
+    err_feather = np.abs(a - truth)[edge].mean()
+    assert err_feather < 0.6 * err_binary, (err_feather, err_binary)  # measured 0.14 vs 0.26
+    assert abs(a.sum() - truth.sum()) < 0.02 * truth.sum()  # the covered area is kept
+    far = np.abs(truth - 0.5) == 0.5
+    far &= np.pad(far[1:-1, 1:-1] & far[:-2, 1:-1] & far[2:, 1:-1], 1)
+    assert np.array_equal(out[far], fb[far])  # only the edge band changes
+    straight = out[a > 0][:, :3] / a[a > 0][:, None]
+    assert np.abs(straight - [200, 120, 40]).max() < 12  # edge pixels keep the object's colour
+    assert np.array_equal(out, feather_silhouette(fb))  # deterministic
+    # a one-pixel-wide line does not vanish
+    line = np.zeros((20, 20, 4), np.uint8)
+    line[:, 10] = [255, 255, 255, 255]
+    assert feather_silhouette(line)[:, 10, 3].min() >= 127
+    # colour drawn over a uniform background gives the same picture as compositing the feathered layer
+    grey = 0.4
+    over = fb.copy()
+    over[:, :, :3] = np.where(binary[:, :, None] > 0, fb[:, :, :3], round(grey * 255))
+    direct = feather_silhouette(over, background=(grey, grey, grey))[:, :, :3].astype(int)
+    layer = out.astype(float)
+    comp = layer[:, :, :3] + (1 - layer[:, :, 3:] / 255) * grey * 255
+    assert np.abs(direct - comp).max() <= 2
+
+
+def test_feather_smooths_region_boundaries_inside_the_silhouette():
+    from renderers.rgb_renderer import feather_silhouette
+
+    fb = np.zeros((30, 30, 4), np.uint8)
+    fb[5:25, 5:25] = [200, 0, 0, 255]
+    fb[5:25, 15:25] = [0, 0, 200, 255]  # the arm in front of the object
+    regions = np.zeros((30, 30), np.uint8)
+    regions[5:25, 5:15], regions[5:25, 15:25] = 1, 2
+    plain, smooth = feather_silhouette(fb), feather_silhouette(fb, regions)
+    assert np.array_equal(plain[10:20, 13:17], fb[10:20, 13:17])  # without regions: inner edge untouched
+    assert smooth[12, 14].tolist() == [150, 0, 50, 255] and smooth[12, 15].tolist() == [50, 0, 150, 255]
+    assert np.array_equal(smooth[10:20, 8:12], fb[10:20, 8:12])
+
+
+def test_rgb_renderer_uses_a_single_sample_framebuffer_and_feathers_edges(renderer):
+    box = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
+    pose = _at(-0.5) @ _rot_y(0.4) @ _rot_x(0.3)
+    rgba = renderer.render([RgbItem("edge-box", box, pose, CERAMIC)], draw_lighting(np.random.default_rng(5)))
+    inner = renderer._renderer._renderer
+    assert inner._main_fb == inner._main_fb_ms  # no multisampled buffer, no resolve blit
+    assert renderer._renderer.render(renderer._scene, flags=renderer._pyrender.RenderFlags.RGBA)[1] is None  # no depth
+    a = rgba[:, :, 3]
+    partial = (a > 0) & (a < 255)
+    assert 20 < partial.sum() < 0.5 * (a == 255).sum()  # an anti-aliased rim, not a blurred object
+    assert np.all(rgba[a == 0] == 0)
