@@ -21,8 +21,9 @@ from typing import Any
 import numpy as np
 
 from chocaff.classes import CLASSES, MASK_HAND, MASK_VALUE_BY_CATEGORY, MASK_VALUES, OBJECT_MASK_VALUES, Category
+from chocaff.dataset import read_kind
 from chocaff.errors import ChocaffError
-from chocaff.images import read_image, sha256_file
+from chocaff.images import sha256_file
 from chocaff.manifest import MANIFEST_NAME, FrameRecord, class_pixel_counts, manifest_path, visible_bbox
 
 #: Allowed values per label-like kind.
@@ -67,21 +68,6 @@ class CheckReport:
         }
 
 
-def _read(path: Path, kind: str) -> np.ndarray:
-    if kind in ("label", "affordance"):
-        try:
-            return read_image(path, mode="label")
-        except ChocaffError as exc:
-            if "single-channel" not in exc.problem:
-                raise
-            return read_image(path, mode="grey")
-    if kind == "rgb":
-        return read_image(path, mode="rgb")
-    if kind == "depth":
-        return read_image(path, mode="depth")
-    return read_image(path, mode="grey")
-
-
 def check_frame(root: "str | Path", r: FrameRecord, intrinsics: "dict | None" = None) -> tuple[list[Issue], list[Issue]]:
     """(errors, flags) of one manifest row: files, sizes, values, sha256s, consistency, content flags."""
     root = Path(root)
@@ -104,7 +90,7 @@ def check_frame(root: "str | Path", r: FrameRecord, intrinsics: "dict | None" = 
         elif sha256_file(path) != want:
             errors.append(Issue(shown, f"sha256 differs from the manifest row (file changed or swapped; frame {frame})", frame))
         try:
-            img = _read(path, kind)
+            img = read_kind(path, kind)
         except ChocaffError as exc:
             errors.append(Issue(shown, exc.problem, frame))
             continue

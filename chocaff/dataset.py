@@ -27,6 +27,24 @@ READ_MODES: dict[str, str] = {
 }
 
 
+def read_kind(path: "str | Path", kind: str) -> np.ndarray:
+    """Read one dataset file as its kind's array (READ_MODES).
+
+    Class images are indexed PNGs here, but datasets from elsewhere (the CHOC-AFF
+    release, other tools) may store them as plain grey or RGB; their first channel
+    holds the class ids, so those are accepted too.
+    """
+    mode = READ_MODES.get(kind, "unchanged")
+    if mode == "label":
+        try:
+            return read_image(path, mode="label")
+        except ChocaffError as exc:
+            if "single-channel" not in exc.problem:
+                raise
+            return read_image(path, mode="grey")
+    return read_image(path, mode=mode)
+
+
 class Dataset:
     """A dataset root: its card, its splits and their manifest rows (read once, on demand)."""
 
@@ -56,16 +74,7 @@ class Dataset:
 
     def read(self, record: FrameRecord, kind: str) -> np.ndarray:
         """rgb (H,W,3) uint8; label/affordance/mask/amodal (H,W) uint8; depth (H,W) uint16 (mm)."""
-        mode = READ_MODES.get(kind, "unchanged")
-        path = self.path(record, kind)
-        if mode == "label":
-            try:
-                return read_image(path, mode="label")
-            except ChocaffError as exc:
-                if "single-channel" not in exc.problem:
-                    raise
-                return read_image(path, mode="grey")
-        return read_image(path, mode=mode)
+        return read_kind(self.path(record, kind), kind)
 
     def __len__(self) -> int:
         return sum(len(self.records(s)) for s in self.splits)
