@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,7 @@ from chocaff.classes import CLASSES, MASK_HAND, MASK_VALUE_BY_CATEGORY, MASK_VAL
 from chocaff.dataset import read_kind
 from chocaff.errors import ChocaffError
 from chocaff.images import sha256_file
+from chocaff.parallel import map_ordered
 from chocaff.manifest import MANIFEST_NAME, FrameRecord, class_pixel_counts, manifest_path, visible_bbox
 
 #: Allowed values per label-like kind.
@@ -289,26 +291,11 @@ def check_dataset(root: "str | Path", *, workers: int = 1, progress: bool = Fals
 
     intr = _intrinsics_from_card(card)
 
-    def tracked(it):
-        if not progress:
-            return it
-        from rich.progress import track
-
-        return track(it, total=len(records), description="checking", transient=True)
-
-    if workers > 1 and len(records) > 64:
-        from concurrent.futures import ProcessPoolExecutor
-        from functools import partial
-
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            for errs, flags in tracked(pool.map(partial(check_frame, root, intrinsics=intr), records, chunksize=32)):
-                report.errors += errs
-                report.flagged += flags
-    else:
-        for r in tracked(records):
-            errs, flags = check_frame(root, r, intr)
-            report.errors += errs
-            report.flagged += flags
+    check = partial(check_frame, root, intrinsics=intr)
+    for errs, flags in map_ordered(check, records, workers=workers, progress=progress, description="checking",
+                                   chunksize=32, min_parallel=64):
+        report.errors += errs
+        report.flagged += flags
     return report
 
 

@@ -24,9 +24,12 @@ even difference the box sits exactly in the middle.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import cv2
 import numpy as np
+
+from chocaff.parallel import map_ordered
 
 OVERSIZE_MODES = ("square", "box")
 
@@ -191,21 +194,10 @@ def crop_dataset(src, out, size: int = 480, *, oversize: str = "square", progres
     records, skipped = [], []
     rows = ds.all_records()
 
-    def tracked(it):
-        if not progress:
-            return it
-        from rich.progress import track
-
-        return track(it, total=len(rows), description="cropping", transient=True)
-
-    if workers > 1 and len(rows) > 16:
-        from concurrent.futures import ProcessPoolExecutor
-        from functools import partial
-
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            results = list(tracked(pool.map(partial(_crop_one, src, out, size, oversize), rows, chunksize=16)))
-    else:
-        results = [(r, crop_frame(ds, r, out, size, oversize=oversize)) for r in tracked(rows)]
+    _WORKER_DS[str(src)] = ds  # in-process calls reuse the open dataset
+    crop_one = partial(_crop_one, src, out, size, oversize)
+    results = list(map_ordered(crop_one, rows, workers=workers, progress=progress, description="cropping",
+                               chunksize=16, min_parallel=16))
     for r, new in results:
         if new is None:
             skipped.append(f"{r.split}/{r.index}")
