@@ -30,11 +30,11 @@ import trimesh
 
 from chocaff.camera import Intrinsics
 from chocaff.errors import ChocaffError
+from renderers.platform import close_context, context_opened
 from chocaff.labelled_mesh import LabelledMesh
 
 OUTPUTS = ("labels", "depth", "instance")
 #: Open renderers per platform in this process (EGL contexts share one display).
-_LIVE: dict[str, int] = {"egl": 0, "osmesa": 0}
 
 _VERTEX_SHADER = """
 #version 330 core
@@ -163,7 +163,7 @@ class LabelRenderer:
         except Exception as exc:  # driver errors come in many types
             raise ChocaffError(f"cannot create an offscreen {self.platform} OpenGL context ({exc.__class__.__name__}: {exc})") from None
         self._ctx = ctx
-        _LIVE[self.platform] += 1
+        context_opened(self.platform)
 
     def _init_gl(self) -> None:
         from OpenGL import GL
@@ -314,20 +314,7 @@ class LabelRenderer:
             GL.glDeleteRenderbuffers(2, [self._rb_colour, self._rb_depth])
             GL.glDeleteProgram(self._program)
         finally:
-            _LIVE[self.platform] -= 1
-            if self.platform == "egl" and _LIVE["egl"] > 0:
-                # eglTerminate would invalidate every other context on the shared display
-                from OpenGL.EGL import (
-                    EGL_NO_CONTEXT,
-                    EGL_NO_SURFACE,
-                    eglDestroyContext,
-                    eglMakeCurrent,
-                )
-
-                eglMakeCurrent(self._ctx._egl_display, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT)
-                eglDestroyContext(self._ctx._egl_display, self._ctx._egl_context)
-            else:
-                self._ctx.delete_context()
+            close_context(self._ctx, self.platform)
             self._ctx = None
 
     def __enter__(self) -> "LabelRenderer":

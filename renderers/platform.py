@@ -47,3 +47,31 @@ def select(name: str = "auto") -> str:
         raise ChocaffError(f"GL platform {name!r} requested but its library is missing (install {hint})")
     os.environ["PYOPENGL_PLATFORM"] = name
     return name
+
+
+# ---------------------------------------------------------------- context lifetimes
+
+#: Offscreen contexts this process holds, per platform (label and RGB renderers alike).
+_LIVE: dict[str, int] = {"egl": 0, "osmesa": 0}
+
+
+def context_opened(platform: str) -> None:
+    """Record a new pyrender platform context (call once it is initialised)."""
+    _LIVE[platform] += 1
+
+
+def close_context(ctx, platform: str) -> None:
+    """Destroy a pyrender platform context without breaking the others of this process.
+
+    pyrender's EGL `delete_context` calls eglTerminate, which invalidates every
+    context on the shared display; a worker holds a label and an RGB renderer at
+    once, so only the last EGL context to go may terminate the display.
+    """
+    _LIVE[platform] -= 1
+    if platform == "egl" and _LIVE["egl"] > 0:
+        from OpenGL.EGL import EGL_NO_CONTEXT, EGL_NO_SURFACE, eglDestroyContext, eglMakeCurrent
+
+        eglMakeCurrent(ctx._egl_display, EGL_NO_SURFACE, EGL_NO_SURFACE, EGL_NO_CONTEXT)
+        eglDestroyContext(ctx._egl_display, ctx._egl_context)
+    else:
+        ctx.delete_context()

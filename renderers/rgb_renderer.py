@@ -45,6 +45,7 @@ import trimesh
 
 from chocaff.camera import Intrinsics
 from chocaff.errors import ChocaffError
+from renderers.platform import close_context, context_opened
 
 TEXTURE_SIZE = 256
 TEXTURE_TILE_M = 0.12  # one texture repeat per this many metres on a box face
@@ -348,6 +349,7 @@ class RgbRenderer:
             self._renderer = pyrender.OffscreenRenderer(intrinsics.width, intrinsics.height)
         except Exception as exc:
             raise ChocaffError(f"cannot create an offscreen {self.platform} renderer ({exc.__class__.__name__}: {exc})") from None
+        context_opened(self.platform)
         _single_sample_offscreen(self._renderer._renderer)
         self._scene = pyrender.Scene(bg_color=[0, 0, 0, 0], ambient_light=[0.3, 0.3, 0.3])
         cam = pyrender.IntrinsicsCamera(intrinsics.fx, intrinsics.fy, intrinsics.cx, intrinsics.cy, znear=znear, zfar=zfar)
@@ -435,16 +437,17 @@ class RgbRenderer:
         return out
 
     def close(self) -> None:
-        """Free the GL context. pyrender's EGL teardown terminates the display, which another renderer of the
-        same process (the label renderer) may already have done: then everything is freed and the error moot."""
+        """Free the GL objects, then the context (the display stays up while other renderers use it)."""
         if self._renderer is not None:
-            renderer, self._renderer = self._renderer, None
+            offscreen, self._renderer = self._renderer, None
             self._meshes.clear()
+            ctx = offscreen._platform
             try:
-                renderer.delete()
-            except Exception as exc:  # EGL_BAD_DISPLAY / EGL_NOT_INITIALIZED after the display went away
-                if "EGL" not in type(exc).__name__ and "EGL" not in str(exc):
-                    raise
+                ctx.make_current()
+                offscreen._renderer.delete()
+            finally:
+                offscreen._renderer = offscreen._platform = None  # pyrender's own delete would terminate EGL
+                close_context(ctx, self.platform)
 
     def __enter__(self) -> "RgbRenderer":
         return self

@@ -223,3 +223,22 @@ def test_rgb_renderer_uses_a_single_sample_framebuffer_and_feathers_edges(render
     partial = (a > 0) & (a < 255)
     assert 20 < partial.sum() < 0.5 * (a == 255).sum()  # an anti-aliased rim, not a blurred object
     assert np.all(rgba[a == 0] == 0)
+
+
+def test_closing_one_renderer_keeps_the_others_of_the_process_working():
+    """A worker holds a label and an RGB renderer; closing either must not tear down the other's context
+    (pyrender's EGL teardown would terminate the shared display)."""
+    from renderers.label_renderer import LabelRenderer, RenderItem
+
+    box = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
+    pose = _at(-0.5)
+    lighting = draw_lighting(np.random.default_rng(1))
+    rgb, labels = RgbRenderer(K), LabelRenderer(K)
+    first = rgb.render([RgbItem("b", box, pose, CERAMIC)], lighting)
+    labels.close()
+    assert np.array_equal(rgb.render([RgbItem("b", box, pose, CERAMIC)], lighting), first)
+    labels = LabelRenderer(K)
+    rgb.close()
+    out = labels.render([RenderItem("b", box, pose, class_id=3)])
+    assert (out.labels == 3).sum() > 100
+    labels.close()
