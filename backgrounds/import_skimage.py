@@ -21,7 +21,7 @@ SKIMAGE_VERSION = "0.26.0"
 #: (file, skimage function, licence, author/source as scikit-image gives it, url, scene, height m, pitch deg, crop anchor y 0..1)
 #: plus ROWS below: the band of image rows (fractions of the height) where the support surface is visible.
 PHOTOS = (
-    ("coffee.png", "coffee", "CC0-1.0", "Rachel Michetti (courtesy of Pikolo Espresso Bar)", None, "indoor", 0.45, 40.0, 0.5),
+    ("coffee.png", "coffee", "CC0-1.0", "Rachel Michetti (courtesy of Pikolo Espresso Bar)", None, "indoor", 0.25, 45.0, 0.5),
     ("chelsea.png", "chelsea", "CC0-1.0", "Stefan van der Walt", None, "indoor", 0.40, 20.0, 0.5),
     ("astronaut.png", "astronaut", "public domain", "NASA", "https://flic.kr/p/r9qvLn", "indoor", 0.35, 12.0, 0.3),
     ("clock_motion.png", "clock", "public domain", "Stefan van der Walt", None, "indoor", 0.35, 10.0, 0.5),
@@ -38,14 +38,22 @@ SIZE = (640, 480)
 
 ROWS = {
     "coffee.png": (0.05, 1.0),  # a table seen from above: wood all round the saucer
-    "chelsea.png": (0.8, 1.0),  # the cat lies close to the camera: only the bottom edge
-    "astronaut.png": (0.82, 1.0),  # a desk edge at the bottom of the portrait
-    "clock_motion.png": (0.8, 1.0),  # a shelf under the wall clock
+    "chelsea.png": (0.125, 1.0),  # virtual (below): from 40 px under the horizon down
+    "astronaut.png": (0.316, 1.0),
+    "clock_motion.png": (0.361, 1.0),
     "camera.png": (0.62, 1.0),  # the lawn below the horizon
     "rocket.jpg": (0.86, 1.0),  # the launch pad apron
     "brick.png": (0.0, 1.0),  # pavement seen from above
     "gravel.png": (0.0, 1.0),
     "grass.png": (0.0, 1.0),
+}
+
+#: Photos that show no table: frames lay a tablecloth on their support plane (surface "virtual"), a table
+#: standing in front of the scene. Why: a table-top object drawn on a cat's face floats in mid-air.
+VIRTUAL = {"chelsea.png", "astronaut.png", "clock_motion.png"}
+NOTES = {
+    "coffee.png": "macro photo: the espresso cup (about 8 cm) fills two thirds of the frame, so the camera is close",
+    **{f: "the photo shows no table: frames lay a tablecloth on this plane (a table in front of the scene)" for f in VIRTUAL},
 }
 
 
@@ -81,6 +89,10 @@ def main(src: Path, dst: Path) -> None:
             "support_plane": {"camera_height_m": height, "camera_pitch_deg": pitch, "rows": list(ROWS[fname]),
                               "estimated": True},
         }
+        if fname in NOTES:
+            meta["support_plane"]["note"] = NOTES[fname]
+        if fname in VIRTUAL:
+            meta["support_plane"]["surface"] = "virtual"
         (dst / f"{name}.json").write_text(json.dumps(meta, indent=2, sort_keys=True) + "\n")
         print(name, fname, orig, "->", crop)
 

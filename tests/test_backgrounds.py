@@ -15,12 +15,14 @@ from chocaff.core.errors import ChocaffError
 
 
 def test_bundled_photos_are_free_640x480_with_plane_json():
-    bgs = bundled_backgrounds()
-    assert len(bgs) >= 8
-    assert [b.name for b in bgs] == [f"{i:06d}.png" for i in range(len(bgs))]
-    for b in bgs:
+    every = bundled_backgrounds()
+    assert len(every) == 37  # 9 photos, then the 28 room views (tests/test_scene_scale.py)
+    assert [b.name for b in every] == [f"{i:06d}.{'png' if i < 9 else 'jpg'}" for i in range(37)]
+    bgs = every[:9]
+    for b in every:
         assert b.size == (640, 480), b.name
         assert b.licence in ("CC0-1.0", "public domain"), b.name
+    for b in bgs:
         assert b.source and "skimage" in b.source
         assert b.plane_from_json
         assert 0.2 <= b.camera_height_m <= 1.0 and 0 <= b.camera_pitch_deg <= 60
@@ -29,7 +31,9 @@ def test_bundled_photos_are_free_640x480_with_plane_json():
         assert img.shape == (480, 640, 3) and img.dtype == np.uint8
         assert img.std() > 10  # a real photo, not a flat fill
     attribution = (backgrounds_dir() / "ATTRIBUTION.md").read_text()
-    assert all(b.name in attribution for b in bgs)
+    assert all(b.name in attribution for b in every)
+    # photos that show no table get a tablecloth on their plane; the rest show their own surface
+    assert {b.name for b in bgs if b.surface == "virtual"} == {"000001.png", "000002.png", "000003.png"}
 
 
 def test_fit_crops_to_aspect_instead_of_stretching():

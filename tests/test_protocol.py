@@ -39,13 +39,60 @@ def test_choc_aff_counts_and_ids():
 
 
 def test_default_protocol_bundled_backgrounds():
+    """The 37 bundled backgrounds: two photos and every view of two panoramas held out; each object sees
+    backgrounds_per_object of its split's backgrounds, drawn per (split, object), never across a hold-out."""
+    from chocaff.core.assets import backgrounds_dir
+
     p = read_protocol("default")
-    bgs = [f"{i:06d}.png" for i in range(10)]
+    bgs = sorted(f.name for f in backgrounds_dir().iterdir() if f.suffix in (".png", ".jpg"))
+    assert len(bgs) == 37
+    held = ["000001.png", "000005.png", "000016.jpg", "000017.jpg", "000036.jpg"]
     res = p.resolve(range(48), bgs)
-    assert sorted({b for _, b in res["test_background"]}) == ["000001.png", "000005.png"]
-    assert sorted({b for _, b in res["training"]}) == [b for b in bgs if b not in ("000001.png", "000005.png")]
+    assert {b for _, b in res["test_background"]} <= set(held)
+    assert not {b for _, b in res["training"]} & set(held)
     assert sorted({o for o, _ in res["training"]}) == CHOC_TRAIN
     assert sorted({o for o, _ in res["test_instances"]}) == [2, 10, 11, 32, 37, 45]
+    per = {"training": 5, "validation": 4, "test_background": 2, "test_instances": 4}
+    for split, k in per.items():
+        objs = {o for o, _ in res[split]}
+        for o in objs:
+            assert sum(1 for oo, _ in res[split] if oo == o) == k, (split, o)
+    # the draws spread the objects over (almost) every background, and a second resolve gives the same pairs
+    assert len({b for _, b in res["training"]}) >= 28
+    assert p.resolve(range(48), bgs) == res
+    # the same views of one panorama are held out together (the JSON names the panorama)
+    import json
+    source = {b: json.loads((backgrounds_dir() / b).with_suffix(".json").read_text()).get("source", "") for b in bgs}
+    for b in held[2:]:
+        pano = source[b].split(" panorama")[0]
+        assert all(x in held for x in bgs if source[x].split(" panorama")[0] == pano), pano
+
+
+def test_backgrounds_per_object_thins_without_moving_frames(tmp_path):
+    f = write(tmp_path, """
+name = "thin"
+[[split]]
+name = "training"
+objects = "rest"
+backgrounds = "rest"
+backgrounds_per_object = 3
+[[split]]
+name = "test_background"
+objects = { same_as = "training" }
+backgrounds = [0, 1]
+""")
+    p = read_protocol(f)
+    bgs = [f"{i:06d}.png" for i in range(12)]
+    pairs = p.pairs(range(5), bgs)
+    full = [(o, b, p.assign(o, b)) for o in range(5) for b in bgs]
+    assert set(pairs) <= set(full)  # a subset: no frame changes split
+    for o in range(5):
+        mine = [(b, s) for oo, b, s in pairs if oo == o]
+        assert sum(s == "training" for _, s in mine) == 3
+        assert {b for b, s in mine if s == "test_background"} == {"000000.png", "000001.png"}  # 2 <= no limit
+    assert len({b for _, b, s in pairs if s == "training"}) > 3  # objects differ in their draws
+    with pytest.raises(ChocaffError, match="backgrounds_per_object must be a whole number"):
+        read_protocol(write(tmp_path, open(f).read().replace("= 3", "= 0"), "bad.toml"))
 
 
 def test_load_by_path_and_missing(tmp_path):

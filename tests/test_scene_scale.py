@@ -19,12 +19,14 @@ from chocaff.scene import distractors
 from chocaff.scene.backgrounds import horizon_row, read_backgrounds, pitch_from_horizon
 from chocaff.scene.sampler import ObjectGeometry, SamplerConfig, plane_normal, sample_table_pose
 
-ROOMS = backgrounds_dir() / "rooms"
+BUNDLED = backgrounds_dir()
 
 
 def test_room_views_carry_their_geometry_and_licence():
-    bgs = read_backgrounds(ROOMS)
-    assert len(bgs) >= 24
+    every = read_backgrounds(BUNDLED)
+    assert len(every) >= 24  # the default set (issue 15: at least 24, at least 8 indoor rooms or tables)
+    bgs = [b for b in every if b.file.suffix == ".jpg"]  # the HDRI room views
+    assert len(bgs) == 28
     assert sum(b.scene == "indoor" for b in bgs) >= 8
     for b in bgs:
         data = json.loads(b.file.with_suffix(".json").read_text())
@@ -126,8 +128,8 @@ def test_describe_refuses_a_cube_above_the_horizon():
 def test_room_frames_get_a_recorded_tablecloth_that_stays_background(tmp_path):
     from chocaff.render.new import NewDataConfig, run_new_full
 
-    bg = sorted(p.name for p in ROOMS.glob("*.jpg"))[0]
-    cfg = NewDataConfig(out=tmp_path / "d", backgrounds=ROOMS, background_names=(bg,), object_ids=(0,),
+    bg = sorted(p.name for p in BUNDLED.glob("*.jpg"))[0]
+    cfg = NewDataConfig(out=tmp_path / "d", backgrounds=BUNDLED, background_names=(bg,), object_ids=(0,),
                         frames_per_pair=2, table_top_fraction=0.5, workers=1, progress=False, contact_sheet=False,
                         protocol="choc_aff")
     run = run_new_full(cfg)

@@ -74,7 +74,7 @@ def register(app: typer.Typer) -> None:
                                            "process (0: cores / workers; 1 per Ray actor)."),
         tablecloth: bool = typer.Option(D.TABLECLOTH, "--tablecloth/--no-tablecloth", help="New data: lay a random "
                                         "textured tablecloth on the support plane of backgrounds that show no table "
-                                        "(support_plane.surface \"virtual\", e.g. backgrounds/rooms); recorded per frame."),
+                                        "(support_plane.surface \"virtual\", e.g. the bundled room views 000009.jpg-000036.jpg); recorded per frame."),
         distractors: bool = typer.Option(D.DISTRACTORS, "--distractors/--no-distractors", help="New data: on those "
                                          "backgrounds, 0-3 everyday objects (can, book, ball, bottle, carton) stand on "
                                          "the plane, 2 cm or more from the object and arm, labelled background."),

@@ -15,6 +15,7 @@ File format (see ``manifests/README.md``)::
     name = "validation"            # role defaults to the name when it is a CHOC split
     objects = [4, 21, 33]          # list | "all" | "rest" | {ids|categories|fraction|same_as ...}
     backgrounds = "all"            # list | "all" | "rest" | {same_as|fraction ...}
+    backgrounds_per_object = 4     # optional: each object gets only 4 of the split's backgrounds
     [[drop]]                       # optional explicit drops
     objects = [7]
     backgrounds = ["000003.png"]
@@ -33,6 +34,13 @@ Selectors:
   Per-id draws keep a split stable when objects are added to the library, and
   two splits with the same seed and non-overlapping [offset, offset+fraction)
   ranges are disjoint by construction. May be combined with ``categories``.
+
+``backgrounds_per_object = K`` (optional, per split): of the backgrounds a
+split gives an object, only K are rendered, the K with the lowest draw seeded
+with (split, object, background). Why: with dozens of backgrounds the full
+object x background product is more frames than a default run can afford, and
+K backgrounds per object spread the same frame budget over every background.
+Thinning never moves a frame to another split, so the hold-out rules stand.
 """
 
 from __future__ import annotations
@@ -91,6 +99,7 @@ class SplitRule:
     role: str | None
     objects: Selector
     backgrounds: Selector
+    backgrounds_per_object: int | None = None  # None: every background the selectors give
 
 
 @dataclass(frozen=True)
@@ -197,6 +206,29 @@ class Protocol:
     def role(self, split: str) -> str | None:
         return self._rule(split).role
 
+    def pairs(self, object_ids: "Iterable[int] | Mapping[int, Any]", backgrounds: "Iterable[str | int]",
+              categories: "Mapping[int, Category | str | int] | None" = None) -> list[tuple[int, str, str]]:
+        """The (object, background, split) pairs to render, in object then background order: every frame
+        `assign` keeps, thinned to `backgrounds_per_object` where a split asks for it."""
+        cats = _categories_of(object_ids, categories)
+        bgs = sorted({background_name(b) for b in backgrounds})
+        out: list[tuple[int, str, str]] = []
+        for o in sorted({int(o) for o in object_ids}):
+            by_split: dict[str, list[str]] = {}
+            for b in bgs:
+                s = self.assign(o, b, cats.get(o))
+                if s is not None:
+                    by_split.setdefault(s, []).append(b)
+            keep: set[tuple[str, str]] = set()
+            for s, names in by_split.items():
+                k = self._rule(s).backgrounds_per_object
+                if k is not None and len(names) > k:
+                    seed = zlib.crc32(f"{s}/{o}".encode("utf-8"))
+                    names = sorted(names, key=lambda b: (_draw(seed, b), b))[:k]
+                keep.update((s, b) for b in names)
+            out.extend((o, b, s) for b in bgs for s in self.splits if (s, b) in keep)
+        return out
+
     def splits_with_role(self, role: str) -> tuple[str, ...]:
         return tuple(r.name for r in self.rules if r.role == role)
 
@@ -207,15 +239,20 @@ class Protocol:
         backgrounds: "Iterable[str | int]",
         categories: "Mapping[int, Category | str | int] | None" = None,
     ) -> dict[str, list[tuple[int, str]]]:
-        """Split name (or "dropped") -> sorted frames, for a concrete universe; validates first."""
+        """Split name (or "dropped") -> sorted frames, for a concrete universe; validates first. Frames a
+        split's `backgrounds_per_object` leaves out are in no list."""
         self.validate(object_ids, backgrounds, categories)
         cats = _categories_of(object_ids, categories)
         out: dict[str, list[tuple[int, str]]] = {s: [] for s in self.splits}
         out["dropped"] = []
+        kept = set(self.pairs(object_ids, backgrounds, categories))
         for o in sorted({int(o) for o in object_ids}):
             for b in sorted({background_name(b) for b in backgrounds}):
                 s = self.assign(o, b, cats.get(o))
-                out["dropped" if s is None else s].append((o, b))
+                if s is None:
+                    out["dropped"].append((o, b))
+                elif (o, b, s) in kept:
+                    out[s].append((o, b))
         return out
 
     def validate(
@@ -373,7 +410,7 @@ def parse_protocol(data: dict, path: "Path | None" = None) -> Protocol:
         if not isinstance(s, dict) or not isinstance(s.get("name"), str) or not s["name"]:
             fail(f"split #{n} needs a name")
         name = safe_name(s["name"], f"split #{n}: name", path)  # it becomes a folder name
-        bad = sorted(set(s) - {"name", "role", "objects", "backgrounds", "description"})
+        bad = sorted(set(s) - {"name", "role", "objects", "backgrounds", "backgrounds_per_object", "description"})
         if bad:
             fail(f"split {name!r}: unknown keys {bad}")
         role = s.get("role", name if name in ROLES else None)
@@ -381,8 +418,12 @@ def parse_protocol(data: dict, path: "Path | None" = None) -> Protocol:
             fail(f"split {name!r}: unknown role {role!r} (expected one of {', '.join(ROLES)})")
         if "objects" not in s or "backgrounds" not in s:
             fail(f"split {name!r} needs both objects and backgrounds")
+        per = s.get("backgrounds_per_object")
+        if per is not None and (not isinstance(per, int) or isinstance(per, bool) or per < 1):
+            fail(f"split {name!r}: backgrounds_per_object must be a whole number >= 1, got {per!r}")
         rules.append(
-            SplitRule(name, role, _selector(s["objects"], "objects", name, fail), _selector(s["backgrounds"], "backgrounds", name, fail))
+            SplitRule(name, role, _selector(s["objects"], "objects", name, fail), _selector(s["backgrounds"], "backgrounds", name, fail),
+                      per)
         )
     names = [r.name for r in rules]
     dup = sorted({x for x in names if names.count(x) > 1})

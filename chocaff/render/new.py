@@ -590,15 +590,9 @@ def resolve_inputs(config: NewDataConfig) -> NewRunInputs:
             by_object.setdefault(g.object_id, []).append(g.id)
     grasps, grasp_roots, fit_notes = _own_grasps(objects, ids, by_object, dict(grasps))
     protocol = read_protocol(config.protocol)
-    pairs = []
-    dropped = 0
-    for oid in ids:
-        for b in bgs:
-            split = protocol.assign(oid, b.name, objects[oid].category)
-            if split is None:
-                dropped += 1
-                continue
-            pairs.append((oid, b.name, split))
+    cats = {oid: objects[oid].category for oid in ids}
+    dropped = sum(protocol.assign(oid, b.name, cats[oid]) is None for oid in ids for b in bgs)
+    pairs = protocol.pairs(cats, [b.name for b in bgs])
     frames = plan_frames(pairs, by_object, frames_per_pair=config.frames_per_pair,
                          table_top_fraction=config.table_top_fraction)
     if config.limit is not None:

@@ -15,8 +15,9 @@ photo focused on a hand-held object. Tone mapping: exposure to a mid-grey key
 of 0.18 on the view's log-average luminance, then the ACES filmic curve and
 sRGB encoding.
 
-Run: ``python -m chocaff.scene.hdri_views OUT_DIR DIR_WITH_EXR...`` (needs the
-OpenEXR package, which chocaff itself does not depend on).
+Run: ``python -m chocaff.scene.hdri_views backgrounds 9 DIR/bpy DIR/pmndrs``: the 28
+views become the bundled backgrounds 000009.jpg ... 000036.jpg, after the 9 photos
+(needs the OpenEXR package, which chocaff itself does not depend on).
 """
 
 from __future__ import annotations
