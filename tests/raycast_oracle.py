@@ -74,7 +74,7 @@ class ObjectModel:
     mesh: trimesh.Trimesh  # object frame, metres
     labels: np.ndarray  # (n_faces,) uint8: 1 graspable, 2 contain
     category: str
-    object_id: int
+    object_id: "int | None"  # None: the file records none (a run numbers it)
 
 
 @lru_cache(maxsize=64)
@@ -102,7 +102,7 @@ def read_labelled_usd(path: str) -> ObjectModel:
         raise ValueError(f"{path}: {int((labels == 0).sum())} faces are in no affordance subset")
     custom = um.GetPrim().GetCustomData()
     return ObjectModel(trimesh.Trimesh(points, faces, process=False), labels, str(custom["category"]),
-                       int(custom["object_id"]))
+                       int(custom["object_id"]) if "object_id" in custom else None)
 
 
 @lru_cache(maxsize=512)

@@ -3,6 +3,15 @@
 All-or-nothing: every input is read, labelled and rendered in memory first, and
 files are written only when all of them succeeded, each atomically; if a write
 fails, the files this run already wrote are removed again.
+
+Every file records a CHOC object id (`render --objects` places objects by id and
+numbers their grasps 6 x id + 0..5). Without `--object-id` the id is, in order:
+the one a chocaff USD input records, the one the output file it replaces records
+(relabelling keeps an id), else the next free id at or above
+`chocaff.mesh.label_library.OWN_ID_BASE` (1000) not recorded by another USD file
+in the output folder, given in sorted file-name order (`assign_object_ids`, the
+rule `render --objects` applies to files without an id). So a re-run gives the
+same ids, and two files of one folder never share one.
 """
 
 from __future__ import annotations
@@ -56,6 +65,39 @@ def plan_outputs(inputs: list[Path], output: Path, preview: Path | None, coloure
             coloured / f"{p.stem}.glb" if coloured else None)
         jobs.append(_Job(p, output / f"{p.stem}.{fmt}", pv, cl))
     return jobs
+
+
+def plan_ids(usds: list[Path], recorded: list[int | None]) -> list[tuple[int, bool]]:
+    """(object id, assigned?) for each output file `usds[i]`, whose input gave `recorded[i]` (from
+    --object-id or a chocaff USD input; None: none). See the module docstring for the rule; an id claimed by
+    two files (of this run, or one of them already in the output folder) is a one-line error naming both."""
+    from chocaff.mesh.label_library import assign_object_ids, claim, recorded_id, usd_files
+    from chocaff.mesh.usd_io import read_usd_info
+
+    def file_id(path: Path) -> int | None:
+        try:
+            return recorded_id(path, read_usd_info(path))
+        except ChocaffError:
+            return None  # not a chocaff USD (or unreadable): it records no id, and is replaced or ignored
+
+    folder = usds[0].parent.resolve()
+    mine = {u.resolve() for u in usds}
+    claimed: dict[int, Path] = {}
+    if folder.is_dir():
+        for other in usd_files(folder):
+            oid = None if other.resolve() in mine else file_id(other)
+            if oid is not None:
+                claim(claimed, oid, other.resolve(), other)
+    ids: list[int | None] = []
+    for usd, given in zip(usds, recorded):
+        oid = given if given is not None else (file_id(usd) if usd.is_file() else None)
+        if oid is not None:
+            claim(claimed, oid, usd.resolve(), usd)
+        ids.append(oid)
+    free = assign_object_ids([u.resolve().relative_to(folder).as_posix() for u, i in zip(usds, ids) if i is None],
+                             taken=claimed)
+    return [(i, False) if i is not None else (free[u.resolve().relative_to(folder).as_posix()], True)
+            for u, i in zip(usds, ids)]
 
 
 def label_one(source: Path, *, category: str, object_id: int | None, up: str, unit: str,
@@ -119,7 +161,7 @@ def register(app: typer.Typer) -> None:
         inputs: list[Path] = typer.Argument(..., help="Mesh files: OBJ, PLY, STL, OFF, GLB/GLTF or USD.", show_default=False),
         category: str = typer.Option(..., "--category", "-c", help="box, nonstem or stem.", show_default=False),
         output: Path = typer.Option(..., "--output", "-o", help="OUTPUT.usda|.usdc (one input) or a folder.", show_default=False),
-        object_id: Optional[int] = typer.Option(None, "--object-id", help="CHOC object id to record (one input only)."),
+        object_id: Optional[int] = typer.Option(None, "--object-id", help="CHOC object id to record (one input only). Default: a chocaff USD input's id, else the replaced output's, else the next free id >= 1000 in the output folder (sorted file names)."),
         preview: Optional[Path] = typer.Option(None, "--preview", help="Four-view PNG in class colours (a folder for several inputs)."),
         export_colored: Optional[Path] = typer.Option(None, "--export-colored", help="Colour-per-face .glb or .ply (a folder for several inputs: GLB)."),
         up: str = typer.Option("z", "--up", help="Input up axis: x, y, z, -x, -y, -z or auto (z: keep the frame)."),
@@ -162,10 +204,15 @@ def register(app: typer.Typer) -> None:
 
                 png = preview_image(lm, platform=gl)
             prepared.append((job, lm, method, loaded, png, time.perf_counter() - t0))
+        from dataclasses import replace
+
+        ids = plan_ids([job.usd for job, *_ in prepared], [lm.object_id for _, lm, *_ in prepared])
+        prepared = [(job, replace(lm, object_id=oid), method, loaded, png, seconds, assigned)
+                    for (job, lm, method, loaded, png, seconds), (oid, assigned) in zip(prepared, ids)]
 
         written: list[Path] = []
         try:
-            for job, lm, method, loaded, png, seconds in prepared:
+            for job, lm, method, loaded, png, seconds, assigned in prepared:
                 from chocaff.mesh.usd_io import write_labelled_usd
 
                 write_labelled_usd(job.usd, lm, source_name=job.source.name, source_sha256=loaded.sha256, method=method)
@@ -186,7 +233,7 @@ def register(app: typer.Typer) -> None:
                     conv = "" if not loaded.conversion.get("changed") else (
                         f", converted (up {loaded.conversion['up']}, scale {loaded.conversion['scale']:g})")
                     typer.echo(f"{job.source} -> {job.usd}: {len(lm.mesh.faces)} faces, contain {share:.1f}% of area"
-                               f"{conv} ({seconds:.1f} s)")
+                               f"{conv}, object id {lm.object_id}{' (assigned)' if assigned else ''} ({seconds:.1f} s)")
         except BaseException:
             for p in written:
                 p.unlink(missing_ok=True)

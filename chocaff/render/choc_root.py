@@ -99,10 +99,13 @@ def object_table(rows: list[dict[str, Any]], training_ids: Iterable[int]) -> dic
 
 
 def write_extra(out: Path, meshes: Mapping[int, Any], grasp_dir: Path, grasps: Mapping[int, Any],
-                training_ids: Iterable[int], grasp_dirs: "Mapping[int, Path] | None" = None) -> dict[str, str]:
+                training_ids: Iterable[int], grasp_dirs: "Mapping[int, Path] | None" = None,
+                assigned_ids: "Mapping[str, int] | None" = None) -> dict[str, str]:
     """Write `out/mixed-reality/extra/` for the objects `meshes` (id -> LabelledMesh) and the grasps of those
     objects (`grasps`: id -> chocaff.choc.tables.Grasp, rows and meshes read from `grasp_dir`, or from
     `grasp_dirs[grasp id]` for grasps fitted to the user's own containers and cached beside them).
+    `assigned_ids` (file name -> id, for files that recorded none) goes into the object table, so the root says
+    which of the user's files each id is.
 
     Returns path relative to `out` -> sha256 of every file written. Grasp meshes are hard-linked where possible.
     """
@@ -135,7 +138,10 @@ def write_extra(out: Path, meshes: Mapping[int, Any], grasp_dir: Path, grasps: M
                          extras={"object_id": oid, "category": Category(row["category"]).label,
                                  "frame": "origin bottom centre, z up, metres"})
         put(extra / OBJECT_MODELS / row["file"], glb)
-    put_json(extra / OBJECT_MODELS / OBJECT_TABLE, object_table(rows, training_ids))
+    table_doc = object_table(rows, training_ids)
+    if assigned_ids:
+        table_doc["assigned_object_ids"] = dict(assigned_ids)
+    put_json(extra / OBJECT_MODELS / OBJECT_TABLE, table_doc)
 
     used = {gid: g for gid, g in sorted(grasps.items()) if g.object_id in meshes}
     folder_of = {gid: Path((grasp_dirs or {}).get(gid, grasp_dir)) for gid in used}

@@ -547,6 +547,7 @@ class NewRunInputs:
     dropped_pairs: int = 0
     notes: tuple[str, ...] = field(default_factory=tuple)
     grasp_roots: dict[int, Path] = field(default_factory=dict)  # grasps fitted to a user's container
+    assigned_ids: dict[str, int] = field(default_factory=dict)  # file (relative to --objects) -> id given by this run
 
 
 def resolve_inputs(config: NewDataConfig) -> NewRunInputs:
@@ -566,7 +567,12 @@ def resolve_inputs(config: NewDataConfig) -> NewRunInputs:
         if missing:
             raise ChocaffError(f"background(s) {', '.join(missing)} not in the folder", config.backgrounds or backgrounds_dir())
         bgs = tuple(b for b in bgs if b.name in set(config.background_names))
-    library = read_label_library(config.objects or cad_labels_dir())
+    grasp_root = None if config.grasps is None else Path(config.grasps)
+    grasps = read_grasp_table(grasp_root)
+    # files that record no object id get one clear of the folder's other ids and of the grasp table's objects
+    # and grasp ids (their fitted grasps are numbered 6 x id + 0..5): chocaff.mesh.label_library.assign_object_ids
+    library = read_label_library(config.objects or cad_labels_dir(), unnumbered_ok=True).numbered(
+        taken={g.object_id for g in grasps.values()}, grasp_ids=grasps)
     ids = sorted(library.paths)
     if config.object_ids is not None:
         library.require(config.object_ids)
@@ -582,13 +588,12 @@ def resolve_inputs(config: NewDataConfig) -> NewRunInputs:
         except ValueError as exc:
             raise ChocaffError(str(exc), path) from None
         objects[oid] = _ObjectRef(oid, Path(path).resolve(), cat)
-    grasp_root = None if config.grasps is None else Path(config.grasps)
-    grasps = read_grasp_table(grasp_root)
     by_object: dict[int, list[int]] = {}
     for g in grasps.values():
         if g.object_id in objects:
             by_object.setdefault(g.object_id, []).append(g.id)
-    grasps, grasp_roots, fit_notes = _own_grasps(objects, ids, by_object, dict(grasps))
+    assigned = {name: oid for name, oid in library.assigned.items() if oid in objects}
+    grasps, grasp_roots, fit_notes = _own_grasps(objects, ids, by_object, dict(grasps), set(assigned.values()))
     protocol = read_protocol(config.protocol)
     cats = {oid: objects[oid].category for oid in ids}
     dropped = sum(protocol.assign(oid, b.name, cats[oid]) is None for oid in ids for b in bgs)
@@ -597,14 +602,16 @@ def resolve_inputs(config: NewDataConfig) -> NewRunInputs:
                          table_top_fraction=config.table_top_fraction)
     if config.limit is not None:
         frames = frames[: max(0, int(config.limit))]
-    notes = fit_notes + tuple(f"object {oid} has no grasps: table-top frames only" for oid in ids if oid not in by_object)
+    notes = (tuple(f"{name} records no object id: rendered as object {oid}" for name, oid in assigned.items())
+             + fit_notes + tuple(f"object {oid} has no grasps: table-top frames only" for oid in ids if oid not in by_object))
     return NewRunInputs(objects, {b.name: b for b in bgs}, {g.id: g for g in grasps.values()}, grasp_root, protocol,
-                        tuple(frames), dropped, notes, grasp_roots)
+                        tuple(frames), dropped, notes, grasp_roots, assigned)
 
 
-def _own_grasps(objects, ids, by_object, grasps):
+def _own_grasps(objects, ids, by_object, grasps, assigned=frozenset()):
     """Grasps for every container the grasp table does not cover, fitted once and cached beside its USD
-    (chocaff.hands.own); `by_object` gains their ids. Returns (grasps, grasp id -> folder, notes)."""
+    (chocaff.hands.own; `assigned`: ids this run gave, which the file's bytes do not record); `by_object`
+    gains their ids. Returns (grasps, grasp id -> folder, notes)."""
     from chocaff.choc.tables import read_grasp_table as load_table
     from chocaff.hands.own import own_grasps
 
@@ -614,7 +621,7 @@ def _own_grasps(objects, ids, by_object, grasps):
         if oid in by_object:
             continue
         try:
-            folder = own_grasps(objects[oid].path, oid)
+            folder = own_grasps(objects[oid].path, oid, assigned=oid in assigned)
         except ValueError as exc:
             notes.append(f"object {oid}: no grasp fits ({exc})")
             continue
@@ -641,7 +648,8 @@ def _write_extra(out: Path, inputs: NewRunInputs) -> dict[str, str]:
     training = {oid for oid, ref in inputs.objects.items()
                 if any(inputs.protocol.assign(oid, b, ref.category) == "training" for b in inputs.backgrounds)}
     # grasps fitted to the user's containers (cached beside them) join the table, so `render --choc OUT` knows them
-    return write_extra(out, meshes, grasps_dir(inputs.grasp_root), inputs.grasps, training, inputs.grasp_roots)
+    return write_extra(out, meshes, grasps_dir(inputs.grasp_root), inputs.grasps, training, inputs.grasp_roots,
+                       assigned_ids=inputs.assigned_ids)
 
 
 @dataclass(frozen=True)
@@ -683,6 +691,8 @@ def run_new_full(config: NewDataConfig) -> NewRun:
     report.write_report(out, summary)
     card_config = {**config.to_json(), "backgrounds_used": sorted(inputs.backgrounds),
                    "objects_used": sorted(inputs.objects), "sampler": _sampler_json(config)}
+    if inputs.assigned_ids:
+        card_config["assigned_object_ids"] = dict(inputs.assigned_ids)
     write_dataset_card(out, protocol=inputs.protocol, records=result.records, config=card_config, seed=config.seed,
                        splits=splits, extra={"source": "new", "notes": list(inputs.notes), **_renderer_card(config),
                                              "background_info": {n: _bg_json(b) for n, b in inputs.backgrounds.items()}})
