@@ -180,3 +180,10 @@ def test_render_numbers_held_containers_without_ids(tmp_path, label):
             a, b = (root / rec.files[kind] for root, rec in ((out, mine), (tmp_path / "again", theirs)))
             assert hashlib.sha256(a.read_bytes()).digest() == hashlib.sha256(b.read_bytes()).digest(), kind
     assert resolve_inputs(cfg).assigned_ids == {"cup.usdc": 1001}
+    # readers of the run's output find the numbered file by the card's record (BOP obj_id = CHOC id + 1)
+    from chocaff.dataset.bop import export_bop
+
+    export_bop(out, tmp_path / "bop")
+    meta = json.loads((tmp_path / "bop" / "chocaff_bop.json").read_text())
+    assert meta["objects"]["1002"]["choc_object_id"] == 1001
+    assert (tmp_path / "bop" / "models" / "obj_001002.ply").is_file()

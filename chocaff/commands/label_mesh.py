@@ -67,10 +67,12 @@ def plan_outputs(inputs: list[Path], output: Path, preview: Path | None, coloure
     return jobs
 
 
-def plan_ids(usds: list[Path], recorded: list[int | None]) -> list[tuple[int, bool]]:
+def plan_ids(usds: list[Path], recorded: list[int | None], *, recursive: bool = True) -> list[tuple[int, bool]]:
     """(object id, assigned?) for each output file `usds[i]`, whose input gave `recorded[i]` (from
     --object-id or a chocaff USD input; None: none). See the module docstring for the rule; an id claimed by
-    two files (of this run, or one of them already in the output folder) is a one-line error naming both."""
+    two files (of this run, or one of them already in the output folder) is a one-line error naming both.
+    `recursive`: the folder is scanned as `render --objects` reads it; a single output file (`-o cup.usdc`,
+    perhaps in a home folder) is checked against its folder's own files only."""
     from chocaff.mesh.label_library import assign_object_ids, claim, recorded_id, usd_files
     from chocaff.mesh.usd_io import read_usd_info
 
@@ -84,7 +86,7 @@ def plan_ids(usds: list[Path], recorded: list[int | None]) -> list[tuple[int, bo
     mine = {u.resolve() for u in usds}
     claimed: dict[int, Path] = {}
     if folder.is_dir():
-        for other in usd_files(folder):
+        for other in usd_files(folder, recursive=recursive):
             oid = None if other.resolve() in mine else file_id(other)
             if oid is not None:
                 claim(claimed, oid, other.resolve(), other)
@@ -206,7 +208,8 @@ def register(app: typer.Typer) -> None:
             prepared.append((job, lm, method, loaded, png, time.perf_counter() - t0))
         from dataclasses import replace
 
-        ids = plan_ids([job.usd for job, *_ in prepared], [lm.object_id for _, lm, *_ in prepared])
+        ids = plan_ids([job.usd for job, *_ in prepared], [lm.object_id for _, lm, *_ in prepared],
+                       recursive=output.suffix.lower() not in USD_SUFFIXES)
         prepared = [(job, replace(lm, object_id=oid), method, loaded, png, seconds, assigned)
                     for (job, lm, method, loaded, png, seconds), (oid, assigned) in zip(prepared, ids)]
 

@@ -53,7 +53,9 @@ def register(app: typer.Typer) -> None:
         backgrounds: Optional[Path] = typer.Option(None, "--backgrounds", help="New data: folder of background photos "
                                                    "(+ optional per-photo JSON); default: the bundled ones."),
         objects: Optional[Path] = typer.Option(None, "--objects", help="New data: folder of labelled USD containers "
-                                               "(default: the bundled library)."),
+                                               "(default: the bundled library); files without an object id get "
+                                               "the next free ids >= 1000 in sorted name order (recorded in "
+                                               "dataset.json)."),
         grasps: Optional[Path] = typer.Option(None, "--grasps", help="New data: grasp folder or CHOC root with "
                                               "grasps/ (default: the bundled grasps)."),
         randomise: bool = typer.Option(D.RANDOMISE, "--randomise/--no-randomise", help="New data: colour jitter, blur and "

@@ -206,9 +206,12 @@ def _object_library(ds, objects: "str | Path | None"):
     from chocaff.core.assets import cad_labels_dir
     from chocaff.mesh.label_library import read_label_library
 
+    config = ds.card.get("config") or {}
     if objects is None:
-        objects = (ds.card.get("config") or {}).get("objects") or cad_labels_dir()
-    return read_label_library(objects)
+        objects = config.get("objects") or cad_labels_dir()
+    # files that record no id were numbered by the run: the card says how (chocaff.render.new)
+    return read_label_library(objects, unnumbered_ok=True).with_ids(config.get("assigned_object_ids") or {},
+                                                                   ds.root / "dataset.json")
 
 
 def _intrinsics(ds, width: int, height: int):

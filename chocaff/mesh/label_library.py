@@ -90,15 +90,30 @@ class LabelLibrary:
         return replace(self, paths=dict(sorted(paths.items())), unnumbered=(), assigned=ids)
 
 
+    def with_ids(self, assigned: Mapping[str, int], record: "Path | None" = None) -> "LabelLibrary":
+        """This library with the ids a run gave its unnumbered files (`assigned`: file name -> id, as the run's
+        dataset card records it; `record` names that card in errors), for readers of that run's output."""
+        if not assigned:
+            return replace(self, unnumbered=())
+        names = {_name(self.source, p): p for p in self.unnumbered}
+        paths = dict(self.paths)
+        for name, oid in sorted(assigned.items()):
+            if name not in names:
+                raise ChocaffError(f"{name} (object {oid} in the run's record) is no longer a file without an id "
+                                   f"in {self.source}", record)
+            claim(paths, int(oid), names[name], record or self.source)
+        return replace(self, paths=dict(sorted(paths.items())), unnumbered=(), assigned=dict(assigned))
+
+
 def _name(folder: Path, path: Path) -> str:
     """How a run names a file of its objects folder: relative, POSIX (the key ids are assigned by)."""
     return Path(path).relative_to(folder).as_posix()
 
 
-def usd_files(folder: Path) -> list[Path]:
-    """The USD files a folder scan reads (recursive, sorted, hidden files left out)."""
-    return sorted(p for p in Path(folder).rglob("*") if p.suffix.lower() in USD_SUFFIXES and p.is_file()
-                  and not p.name.startswith("."))
+def usd_files(folder: Path, *, recursive: bool = True) -> list[Path]:
+    """The USD files a folder scan reads (sorted, hidden files left out; `recursive`: subfolders too)."""
+    found = Path(folder).rglob("*") if recursive else Path(folder).iterdir()
+    return sorted(p for p in found if p.suffix.lower() in USD_SUFFIXES and p.is_file() and not p.name.startswith("."))
 
 
 def recorded_id(path: Path, info: Mapping) -> int | None:
