@@ -138,7 +138,7 @@ def test_render_numbers_held_containers_without_ids(tmp_path, label):
     assert _id(objs / "cup.usdc") is None
     (tmp_path / "mine.toml").write_text(PROTOCOL)
     cfg = NewDataConfig(out=tmp_path / "out", objects=objs, protocol=str(tmp_path / "mine.toml"), frames_per_pair=2,
-                        table_top_fraction=0.0, background_names=("000000.png",), object_ids=(1001,), workers=1,
+                        table_top_fraction=0.0, background_names=("000003.png",), object_ids=(1001,), workers=1,
                         intrinsics=CHOC_INTRINSICS.with_size(*SIZE), randomise=False, progress=False,
                         contact_sheet=False, limit=2)
     run = run_new_full(cfg)
