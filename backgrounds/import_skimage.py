@@ -21,7 +21,7 @@ SKIMAGE_VERSION = "0.26.0"
 #: (file, skimage function, licence, author/source as scikit-image gives it, url, scene, height m, pitch deg, crop anchor y 0..1)
 #: plus ROWS below: the band of image rows (fractions of the height) where the support surface is visible.
 PHOTOS = (
-    ("coffee.png", "coffee", "CC0-1.0", "Rachel Michetti (courtesy of Pikolo Espresso Bar)", None, "indoor", 0.25, 45.0, 0.5),
+    ("coffee.png", "coffee", "CC0-1.0", "Rachel Michetti (courtesy of Pikolo Espresso Bar)", None, "indoor", 0.45, 40.0, 0.5),
     ("chelsea.png", "chelsea", "CC0-1.0", "Stefan van der Walt", None, "indoor", 0.40, 20.0, 0.5),
     ("astronaut.png", "astronaut", "public domain", "NASA", "https://flic.kr/p/r9qvLn", "indoor", 0.35, 12.0, 0.3),
     ("clock_motion.png", "clock", "public domain", "Stefan van der Walt", None, "indoor", 0.35, 10.0, 0.5),
@@ -52,7 +52,6 @@ ROWS = {
 #: standing in front of the scene. Why: a table-top object drawn on a cat's face floats in mid-air.
 VIRTUAL = {"chelsea.png", "astronaut.png", "clock_motion.png"}
 NOTES = {
-    "coffee.png": "macro photo: the espresso cup (about 8 cm) fills two thirds of the frame, so the camera is close",
     **{f: "the photo shows no table: frames lay a tablecloth on this plane (a table in front of the scene)" for f in VIRTUAL},
 }
 

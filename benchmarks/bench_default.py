@@ -1,0 +1,80 @@
+"""The default run before and after the content of issue 15, in one run of this script.
+
+    bash .ci/setup bench && .venv/bin/python benchmarks/bench_default.py                 # 16 + 32 frames per side
+    .venv/bin/python benchmarks/bench_default.py --frames 24 --before 1a8f04c --full    # + the whole default run
+
+"before" is `chocaff render` of chocaff 0.2 (git revision `--before`, default 1a8f04c: procedural arm, 9 photos, no
+tablecloth or distractors), checked out into a temporary git worktree; "after" is this tree's `chocaff render` with
+its defaults (anatomical arm, 37 backgrounds, tablecloths, distractors, and everything else that is on by
+default). Both run the same CLI command in a fresh process, full RGB, into fresh folders: once with `--limit N`
+and once with `--limit 2N`; the difference of the two wall times over N is the cost per frame without process
+start-up, imports and GL context (the rows alternate before/after so that drift of this shared machine hits both).
+`--full` also times the whole default run (every frame of `manifests/default.toml`) of the after side: the README
+promises it under 5 minutes on 2 cores.
+Prints seconds per frame, the after/before rate, CPU load before and after.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _render(src: Path, out: Path, workers: int, limit: int | None) -> float:
+    shutil.rmtree(out, ignore_errors=True)
+    cmd = [sys.executable, "-m", "chocaff", "render", "--out", str(out), "--workers", str(workers), "--no-progress"]
+    if limit is not None:
+        cmd += ["--limit", str(limit)]
+    env = {**os.environ, "PYTHONPATH": str(src)}
+    t = time.perf_counter()
+    res = subprocess.run(cmd, cwd=src, env=env, capture_output=True, text=True)
+    dt = time.perf_counter() - t
+    if res.returncode != 0:
+        raise SystemExit(f"{src}: chocaff render failed ({res.returncode}):\n{res.stdout[-2000:]}{res.stderr[-2000:]}")
+    return dt
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--frames", type=int, default=16, help="N: each side renders N and 2N frames")
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--before", default="1a8f04c", help="git revision of the 'before' tree (chocaff 0.2)")
+    ap.add_argument("--full", action="store_true", help="also time the whole default run of the after side")
+    args = ap.parse_args()
+    work = Path(tempfile.mkdtemp(prefix="chocaff-bench-default-"))
+    before = work / "before-src"
+    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(before), args.before], check=True,
+                   capture_output=True)
+    try:
+        print(f"load before: {os.getloadavg()}  (machine: {os.cpu_count()} cores)", flush=True)
+        times: dict[str, dict[int, float]] = {"before": {}, "after": {}}
+        n = args.frames
+        for limit in (n, 2 * n):
+            for side, src in (("before", before), ("after", ROOT)):
+                times[side][limit] = _render(src, work / f"{side}-{limit}", args.workers, limit)
+                print(f"{side:<7} --limit {limit:<4} {times[side][limit]:7.1f} s", flush=True)
+        per = {side: (t[2 * n] - t[n]) / n for side, t in times.items()}
+        for side in ("before", "after"):
+            print(f"{side:<7} {per[side] * 1000:8.1f} ms/frame ({args.workers} worker(s))")
+        print(f"after/before rate: {per['before'] / per['after']:.2f}x")
+        if args.full:
+            wall = _render(ROOT, work / "full", os.cpu_count() or 1, None)
+            frames = sum(1 for _ in (work / "full").glob("*/rgb/*.png"))
+            print(f"whole default run (after): {frames} frames in {wall:.0f} s ({wall / 60:.1f} min) on "
+                  f"{os.cpu_count()} workers")
+        print(f"load after: {os.getloadavg()}")
+    finally:
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(before)], capture_output=True)
+        shutil.rmtree(work, ignore_errors=True)
+
+
+if __name__ == "__main__":
+    main()

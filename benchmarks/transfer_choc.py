@@ -1,0 +1,72 @@
+"""Does what a model learns from chocaff's data transfer to a real CHOC frame?
+
+Predicts the real CHOC mixed-reality frame in tests/data (000251: a hand-held
+container before a real background, CHOC dataset toolkit, MIT) with trained
+ACANet runs and scores object and arm against CHOC's own mask (50/100/150 the
+object, 200 the hand) in a 240x240 window centred on the object (the
+`--crop 240` rule of the README's CPU recipe, chocaff.dataset.crop). Object =
+predicted graspable or contain; arm = predicted arm. The oracle is CHOC's mask,
+not anything chocaff rendered.
+
+    bash .ci/setup train && .venv/bin/python benchmarks/transfer_choc.py runs/before runs/after --out transfer/
+
+Prints IoU, precision and recall per run and writes, with --out, the crop, the
+ground truth and each run's prediction side by side (transfer.png).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+FRAME = ROOT / "tests" / "data" / "choc-sample" / "mixed-reality"
+INDEX = ("b_000001_001000", "000251")
+WINDOW = 240
+
+
+def _scores(pred: np.ndarray, truth: np.ndarray) -> tuple[float, float, float]:
+    tp = float((pred & truth).sum())
+    union = float((pred | truth).sum())
+    return (tp / union if union else 1.0, tp / pred.sum() if pred.sum() else 0.0, tp / truth.sum() if truth.sum() else 1.0)
+
+
+def main() -> None:
+    from chocaff.acanet.predict import overlay, predict_image, read_model
+    from chocaff.core.classes import MASK_HAND
+    from chocaff.core.images import read_image, write_png
+    from chocaff.dataset.crop import apply_crop, crop_window
+    from chocaff.dataset.manifest import visible_bbox
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("runs", nargs="+", type=Path, help="run folders of `chocaff train`")
+    ap.add_argument("--out", type=Path, default=None, help="write transfer.png (crop | truth | predictions) here")
+    args = ap.parse_args()
+
+    rgb = read_image(FRAME / "rgb" / INDEX[0] / f"{INDEX[1]}.png", mode="rgb")
+    mask = read_image(FRAME / "mask" / INDEX[0] / f"{INDEX[1]}.png", mode="grey")
+    obj = (mask > 0) & (mask < MASK_HAND)
+    win = crop_window(visible_bbox(obj.astype(np.uint8)), (rgb.shape[1], rgb.shape[0]), WINDOW)
+    crop = apply_crop(rgb, win, WINDOW, nearest=False)
+    m = apply_crop(mask, win, WINDOW, nearest=True)
+    truth_obj, truth_arm = (m > 0) & (m < MASK_HAND), m == MASK_HAND
+    truth = np.where(truth_arm, 3, np.where(truth_obj, 1, 0)).astype(np.uint8)
+    print(f"CHOC frame {INDEX[1]}: window {win.xywh}, object {int(truth_obj.sum())} px, arm {int(truth_arm.sum())} px")
+    print(f"{'run':<28} {'object IoU':>10} {'P':>6} {'R':>6} {'arm IoU':>8} {'P':>6} {'R':>6}")
+    tiles = [crop, overlay(crop, truth)]
+    for run in args.runs:
+        labels = predict_image(read_model(run, "best", "cpu"), crop)
+        o = _scores((labels == 1) | (labels == 2), truth_obj)
+        a = _scores(labels == 3, truth_arm)
+        print(f"{str(run)[-28:]:<28} {100 * o[0]:9.1f}% {100 * o[1]:5.1f}% {100 * o[2]:5.1f}% {100 * a[0]:7.1f}% "
+              f"{100 * a[1]:5.1f}% {100 * a[2]:5.1f}%")
+        tiles.append(overlay(crop, labels))
+    if args.out is not None:
+        write_png(Path(args.out) / "transfer.png", np.concatenate(tiles, axis=1))
+        print(f"wrote {Path(args.out) / 'transfer.png'} (crop | CHOC's mask | " + " | ".join(r.name for r in args.runs) + ")")
+
+
+if __name__ == "__main__":
+    main()
