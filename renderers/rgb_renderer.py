@@ -4,7 +4,9 @@ Object and arm are drawn in one pyrender scene, so the depth buffer decides who
 hides whom. Materials come from the USD material dict (`chocaff.mesh.usd_io`): glass
 is a blended, nearly clear, glossy surface; cardboard gets a procedural texture
 from `texture.pattern/seed/colors`; ceramic is glazed (low roughness); plastic
-and metal follow their roughness/metallic values. The arm is skin-toned.
+and metal follow their roughness/metallic values. The arm is skin-toned: one flat
+tone, or a per-frame look (`appearance`: corner colours, textures and a sleeve, drawn by
+`chocaff.scene.skin` and passed in as plain arrays).
 
 Correct alpha. pyrender blends with glBlendFunc(SRC_ALPHA, ONE_MINUS_SRC_ALPHA),
 which also applies to the alpha channel and squares it, so its RGBA is wrong
@@ -228,6 +230,9 @@ class RgbItem:
     camera_from_mesh: np.ndarray  # 4x4 OpenGL camera, metres
     material: dict | None = None  # USD material dict
     skin_tone: tuple[float, float, float] | None = None  # arm: colour instead of a material
+    #: arm: a per-frame look instead (plain arrays, `chocaff.scene.skin.ArmLook.arrays`): per face corner a
+    #: linear colour and UV, per face a group, per group a texture and roughness; never cached by `key`.
+    appearance: dict | None = None
 
 
 #: pyrender internals this module replaces; pyproject pins arcade-pyrender to the 0.1 line where they exist.
@@ -431,6 +436,8 @@ class RgbRenderer:
         self._nodes: list = []
 
     def _mesh(self, item: RgbItem):
+        if item.appearance is not None:  # changes every frame: built afresh (pyrender frees it once removed)
+            return appearance_mesh(self._pyrender, item.mesh, item.appearance)
         cached = self._meshes.get(item.key)
         if cached is not None:
             return cached
@@ -550,6 +557,31 @@ class RgbRenderer:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def appearance_mesh(pr, mesh: trimesh.Trimesh, look: dict):
+    """A pyrender mesh of `mesh` with a per-frame look: one primitive per face group (skin, sleeve, cuff),
+    unindexed, with the merged mesh's smooth normals (so the skin stays smooth across the unmerged corners),
+    the corner colours as COLOR_0 (pyrender multiplies the lit colour by it, in linear light) and the group's
+    tiling texture as base colour on the corner UVs."""
+    faces = np.asarray(mesh.faces)
+    normals = np.asarray(mesh.vertex_normals, np.float32)[faces]
+    positions = np.asarray(mesh.vertices, np.float32)[faces]
+    group = np.asarray(look["face_group"])
+    prims = []
+    for g, (img, rough) in enumerate(zip(look["textures"], look["roughness"])):
+        sel = group == g
+        if not sel.any():
+            continue
+        n = int(sel.sum()) * 3
+        colour = np.concatenate([look["corner_colour"][sel].reshape(n, 3), np.ones((n, 1), np.float32)], axis=1)
+        tex = pr.Texture(source=np.ascontiguousarray(img), source_channels="RGB",
+                         sampler=pr.Sampler(wrapS=10497, wrapT=10497))  # GL_REPEAT
+        mat = pr.MetallicRoughnessMaterial(baseColorFactor=[1.0, 1.0, 1.0, 1.0], metallicFactor=0.0,
+                                           roughnessFactor=float(rough), doubleSided=True, baseColorTexture=tex)
+        prims.append(pr.Primitive(positions=positions[sel].reshape(n, 3), normals=normals[sel].reshape(n, 3),
+                                  texcoord_0=look["corner_uv"][sel].reshape(n, 2), color_0=colour, material=mat))
+    return pr.Mesh(primitives=prims)
 
 
 def _light_pose(direction: np.ndarray) -> np.ndarray:

@@ -13,7 +13,7 @@ from chocaff.render import defaults as D
 CHOC_ONLY = ("indices", "link", "no_images", "qc_threshold", "convention")
 NEW_ONLY = ("seed", "frames_per_pair", "table_top_fraction", "backgrounds", "objects", "grasps", "randomise",
             "max_clip", "limit", "renderer", "samples", "denoise", "device", "cycles_threads", "tablecloth",
-            "distractors", "light", "shadows", "camera_effects")
+            "distractors", "light", "shadows", "camera_effects", "sleeves")
 
 
 def register(app: typer.Typer) -> None:
@@ -80,6 +80,9 @@ def register(app: typer.Typer) -> None:
         distractors: bool = typer.Option(D.DISTRACTORS, "--distractors/--no-distractors", help="New data: on those "
                                          "backgrounds, 0-3 everyday objects (can, book, ball, bottle, carton) stand on "
                                          "the plane, 2 cm or more from the object and arm, labelled background."),
+        sleeves: bool = typer.Option(D.SLEEVES, "--sleeves/--no-sleeves", help="New data: half the hand-held frames' "
+                                     "arms wear a sleeve of random cloth (from a drawn distance past the wrist, "
+                                     "sometimes with a cuff), part of the arm class; labels are the same either way."),
         light: str = typer.Option(D.LIGHT, "--light", help="New data: environment (image-based light from a bundled "
                                   "HDRI or the photo itself, matched to the photo) or flat (key + fill + ambient)."),
         shadows: bool = typer.Option(D.SHADOWS, "--shadows/--no-shadows", help="New data: object and arm shadows on the "
@@ -109,7 +112,7 @@ def register(app: typer.Typer) -> None:
                                executor=executor, ray_address=ray_address, strict=strict, resume=resume,
                                progress=progress, renderer=renderer,
                                cycles=dict(samples=samples, denoise=denoise, device=device, threads=cycles_threads),
-                               tablecloth=tablecloth, distractors=distractors)
+                               tablecloth=tablecloth, distractors=distractors, sleeves=sleeves)
             raise typer.Exit(code)
         if labels is None:
             raise ChocaffError("--labels DIR is required with --choc")
@@ -177,7 +180,7 @@ def _render_new(*, out: Path, protocol: str, seed: int, frames_per_pair: int, ta
                 ray_address: Optional[str], strict: bool, resume: bool, progress: bool, renderer: str = D.RENDERER,
                 cycles: Optional[dict] = None, tablecloth: bool = D.TABLECLOTH,
                 distractors: bool = D.DISTRACTORS, light: str = D.LIGHT, shadows: bool = D.SHADOWS,
-                camera_effects: str = D.CAMERA_EFFECTS) -> int:
+                camera_effects: str = D.CAMERA_EFFECTS, sleeves: bool = D.SLEEVES) -> int:
     """New mixed-reality data from containers, grasps and background photos (chocaff.render.new)."""
     from rich.console import Console
 
@@ -213,7 +216,7 @@ def _render_new(*, out: Path, protocol: str, seed: int, frames_per_pair: int, ta
                            intrinsics=CHOC_INTRINSICS if camera is None else read_intrinsics(camera), limit=limit,
                            resume=resume, progress=progress, executor=executor, ray_address=ray_address, strict=strict,
                            renderer=renderer, cycles=cycles_options, tablecloth=tablecloth, distractors=distractors,
-                           look=Look.from_options(light, shadows, camera_effects))
+                           sleeves=sleeves, look=Look.from_options(light, shadows, camera_effects))
     console = Console()
     run = run_new_full(config)
     done_now = len(run.result.records) - run.result.skipped + len(run.result.failures)

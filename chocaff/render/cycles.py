@@ -87,6 +87,25 @@ def principled(item: SceneMesh) -> dict[str, Any]:
     return out
 
 
+def appearance_materials(item: SceneMesh, name: str) -> tuple[dict[str, np.ndarray], list[dict], dict[str, np.ndarray]]:
+    """The arm's per-frame look (`chocaff.scene.skin.ArmLook`) for the worker (pure): per face corner the colour
+    (a CORNER colour attribute) and UV, per face its group (the material slot), one Principled material per group
+    whose base colour is the group's texture times the corner colour, exactly the raster path's product."""
+    look = item.appearance
+    arrays = {f"{name}_cuv": np.asarray(look.corner_uv, np.float32).reshape(-1, 2),
+              f"{name}_col": np.asarray(look.corner_colour, np.float32).reshape(-1, 3),
+              f"{name}_grp": np.asarray(look.face_group, np.int32)}
+    images, materials = {}, []
+    for g, (img, rough) in enumerate(zip(look.textures, look.roughness)):
+        images[f"{name}_g{g}.png"] = img
+        mat = {"base_color": [1.0, 1.0, 1.0], "roughness": float(rough), "metallic": 0.0, "ior": 1.4,
+               "texture": f"{name}_g{g}.png", "vertex_colour": True}
+        if g == 0:  # skin scatters light under its surface; cloth does not
+            mat["subsurface"] = dict(SKIN_SUBSURFACE)
+        materials.append(mat)
+    return arrays, materials, images
+
+
 def _mesh_arrays(item: SceneMesh, name: str) -> tuple[dict[str, np.ndarray], dict[str, Any], np.ndarray | None]:
     """Vertices/faces (+ UVs and the procedural texture for textured materials, exactly as the raster path)."""
     from renderers.rgb_renderer import box_projected_uv, material_params, procedural_texture
@@ -126,8 +145,16 @@ def scene_spec(scene: SceneDescription, options: CyclesOptions, seed: int
         if texture is not None:
             images[f"{name}_texture.png"] = texture
             mat["texture"] = f"{name}_texture.png"
+        extra: dict[str, Any] = {}
+        if item.appearance is not None:
+            arr, materials, imgs = appearance_materials(item, name)
+            arrays.update(arr)
+            images.update(imgs)
+            extra = {"corner_uv": f"{name}_cuv", "corner_colour": f"{name}_col", "face_material": f"{name}_grp",
+                     "materials": materials}
         objects.append({"name": item.key.replace(":", "_"), **rec, "pass_index": int(item.instance),
-                        "camera_from_mesh": np.asarray(item.camera_from_mesh, float).tolist(), "material": mat})
+                        "camera_from_mesh": np.asarray(item.camera_from_mesh, float).tolist(), "material": mat,
+                        **extra})
     env = scene.environment
     env_rec: dict[str, Any] = {"rotation_deg": env.rotation_deg, "intensity": env.intensity}
     if env.image is not None:

@@ -40,3 +40,4 @@ DISTRACTORS = True  # ... and 0-3 everyday objects standing on that plane (never
 LIGHT = "environment"
 SHADOWS = True
 CAMERA_EFFECTS = "all"
+SLEEVES = True  # some frames' arms wear a sleeve of random cloth (chocaff.scene.skin), part of the arm class

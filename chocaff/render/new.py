@@ -72,6 +72,8 @@ class NewDataConfig:
     randomise: bool = defaults.RANDOMISE
     tablecloth: bool = defaults.TABLECLOTH
     distractors: bool = defaults.DISTRACTORS
+    sleeves: bool = defaults.SLEEVES  # some frames' arms wear a sleeve (chocaff.scene.skin)
+    arm_look: bool = True  # per-frame skin tone and texture (chocaff.scene.skin); False: the grasp's flat tone
     max_clip: float = defaults.MAX_CLIP
     intrinsics: Intrinsics = CHOC_INTRINSICS
     object_ids: tuple[int, ...] | None = None  # restrict to these objects
@@ -176,6 +178,8 @@ class NewFrameJob:
         self._keys: dict[tuple[str, int], str] = {}  # GPU cache key of each loaded mesh (chocaff.render.keys)
         self._photos: dict[str, np.ndarray] = {}
         self._samples: dict[int, np.ndarray] = {}
+        self._arm_axes: dict[int, np.ndarray | None] = {}
+        self._grasp_tables: dict[Path, tuple[dict, dict]] = {}
 
     def __getstate__(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in ("config", "frames", "objects", "backgrounds", "grasps", "grasp_root",
@@ -302,10 +306,11 @@ class NewFrameJob:
         occ = occlusion_ratio(amodal, mask)
         a = replace(plan.annotation, occlusion_ratio=float(occ))
 
+        skin_draw, skin = self._skin(index, grasp, hand_mesh)
         glass = str((lm.meta.get("material") or {}).get("kind", "")).lower() == "glass"
         if self._backend(glass) == "cycles":  # Cycles: its scene description; the seed is the frame's last draw
             lighting = _draw_lighting(rng)
-            scene = self.describe(a, lm, grasp, hand_mesh, views, lighting, bg, cloth, clutter)
+            scene = self.describe(a, lm, grasp, hand_mesh, views, lighting, bg, cloth, clutter, skin)
             shadow = float(rng.uniform(0.3, 0.55)) if grasp is None else None  # unused by Cycles, kept in step
             params = draw_randomisation(rng) if cfg.randomise else None
             renderer = self._cycles_rgb(index, scene, views["instance"], int(rng.integers(0, 2**31 - 1)))
@@ -317,43 +322,83 @@ class NewFrameJob:
         else:  # raster: light, shadows, glass, camera and compositing by chocaff.scene.look
             from renderers.rgb_renderer import RgbItem
 
-            items = [RgbItem(m.key, m.mesh, m.camera_from_mesh, m.material, m.skin_tone)
-                     for m in self._scene_meshes(a, lm, grasp, hand_mesh, views, clutter)]
+            items = [RgbItem(m.key, m.mesh, m.camera_from_mesh, m.material, m.skin_tone,
+                             None if m.appearance is None else m.appearance.arrays())
+                     for m in self._scene_meshes(a, lm, grasp, hand_mesh, views, clutter, skin)]
             footprint = _footprint_uv(geom, views["cam_object"], cfg.intrinsics) if grasp is None else None
             frame = FrameScene(items, views["instance"], views["depth"], glass, footprint)
             rgb, look = self._look.frame_rgb(rng, self._rgb, frame, self._frame_photo(bg, cloth), bg, cfg.randomise)
             if cfg.renderer != "raster":
                 look["renderer"] = {"backend": "raster"}
+        if skin_draw is not None:
+            look["skin"] = skin_draw.to_json()
 
         return FrameOutcome(index, *self._write(index, spec, a, category, grasp, rgb, mask, views["depth"],
                                                amodal_img, affordance, label, occ, plan, look, attempt, cloth,
                                                clutter, nocs))
 
-    def describe(self, a, lm, grasp, hand_mesh, views, lighting, bg, cloth=None, clutter=()):
+    def describe(self, a, lm, grasp, hand_mesh, views, lighting, bg, cloth=None, clutter=(), skin=None):
         """The frame's scene, once, for the Cycles backend (chocaff.scene.description)."""
         from chocaff.scene.description import SceneDescription, photo_environment, support_plane
 
         photo = self._frame_photo(bg, cloth)
         return SceneDescription(
-            intrinsics=self.config.intrinsics, meshes=tuple(self._scene_meshes(a, lm, grasp, hand_mesh, views, clutter)),
+            intrinsics=self.config.intrinsics, meshes=tuple(self._scene_meshes(a, lm, grasp, hand_mesh, views, clutter, skin)),
             lighting=lighting, environment=photo_environment(photo, lighting.ambient), photo=photo,
             photo_name=bg.name, support_plane=support_plane(bg.camera_height_m, bg.camera_pitch_deg))
 
-    def _scene_meshes(self, a, lm, grasp, hand_mesh, views, clutter=()) -> list:
-        """What either RGB backend draws: the object, the arm, the distractors (background class, instance 3)."""
+    def _scene_meshes(self, a, lm, grasp, hand_mesh, views, clutter=(), skin=None) -> list:
+        """What either RGB backend draws: the object, the arm (with the frame's look `skin`, an ArmLook, when
+        given), the distractors (background class, instance 3)."""
         from chocaff.scene.description import INSTANCE_ARM, INSTANCE_OBJECT, SceneMesh
 
         meshes = [SceneMesh(self._keys[("object", a.object_id)], lm.mesh, views["cam_object"], INSTANCE_OBJECT,
                             material=lm.meta.get("material"))]
         if hand_mesh is not None:
             meshes.append(SceneMesh(self._keys[("grasp", grasp.id)], hand_mesh, views["cam_hand"], INSTANCE_ARM,
-                                    skin_tone=tuple(float(c) for c in grasp.skin_tone)))
+                                    skin_tone=tuple(float(c) for c in grasp.skin_tone), appearance=skin))
         for d, mesh, pose in clutter:
             material = {"kind": "cardboard" if d.kind in ("book", "carton") else "plastic",
                         "base_color": list(d.colour), "roughness": 0.5}
             meshes.append(SceneMesh(_clutter_key(d) + f":{d.colour}", mesh, pose, INSTANCE_DISTRACTOR,
                                     material=material))
         return meshes
+
+    def _skin(self, index: str, grasp, hand_mesh):
+        """The frame's arm look (chocaff.scene.skin): its draw (recorded) and appearance, or (None, None) for
+        table-top frames and runs with arm_look off. Drawn from the frame's skin generator, apart from the main
+        one, so the labels and every other draw are the same with and without it and with and without sleeves."""
+        if grasp is None or not self.config.arm_look:
+            return None, None
+        from chocaff.scene.skin import arm_look, draw_skin, skin_rng
+
+        draw = draw_skin(skin_rng(self.config.seed, index), sleeves=self.config.sleeves)
+        dist = self._arm_axis(grasp.id, hand_mesh)
+        if draw.sleeve is not None and dist is None:
+            draw = replace(draw, sleeve=None, sleeve_note="the grasp table gives no forearm direction and arm length")
+        return draw, arm_look(hand_mesh.vertices, hand_mesh.faces, draw, dist)
+
+    def _arm_axis(self, grasp_id: int, hand_mesh) -> np.ndarray | None:
+        """Per vertex of the grasp's mesh, metres from the wrist along its forearm (chocaff.scene.skin.wrist_distance),
+        from the grasp table's forearm direction and arm length; None when the table has neither (CHOC's grasps)."""
+        if grasp_id not in self._arm_axes:
+            from chocaff.core.jsonio import read_json
+            from chocaff.hands.grasps import TABLE_NAME, grasp_extras, grasps_dir
+            from chocaff.scene.skin import wrist_distance, wrist_to_end
+
+            folder = grasps_dir(self.grasp_roots.get(grasp_id, self.grasp_root))
+            table = self._grasp_tables.get(folder)
+            if table is None:
+                raw = read_json(folder / TABLE_NAME, "grasp table") if (folder / TABLE_NAME).is_file() else {}
+                hand = raw.get("hand") if isinstance(raw, dict) else None
+                table = self._grasp_tables[folder] = (hand if isinstance(hand, dict) else {},
+                                                      grasp_extras(folder) if raw else {})
+            hand, rows = table
+            direction = (rows.get(int(grasp_id)) or {}).get("forearm_direction")
+            end = wrist_to_end(hand)
+            self._arm_axes[grasp_id] = (None if direction is None or end is None
+                                        else wrist_distance(hand_mesh.vertices, direction, end))
+        return self._arm_axes[grasp_id]
 
     def _frame_photo(self, bg, cloth=None) -> np.ndarray:
         """The background photo, with the frame's tablecloth painted in (below everything else: exact)."""

@@ -40,6 +40,7 @@ class SceneMesh:
     instance: int
     material: Mapping[str, Any] | None = None
     skin_tone: tuple[float, float, float] | None = None
+    appearance: Any = None  # the arm's per-frame look (chocaff.scene.skin.ArmLook), drawn by both backends
 
     @property
     def is_glass(self) -> bool:

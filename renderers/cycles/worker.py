@@ -61,7 +61,11 @@ def camera_settings(fx: float, fy: float, cx: float, cy: float, width: int, heig
 # --------------------------------------------------------------------------- scene building
 
 
-def _mesh_object(bpy, name: str, vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray | None, smooth: bool):
+def _mesh_object(bpy, name: str, vertices: np.ndarray, faces: np.ndarray, uv: np.ndarray | None, smooth: bool,
+                 corner_uv: np.ndarray | None = None, corner_colour: np.ndarray | None = None,
+                 face_material: np.ndarray | None = None):
+    """A mesh object; `uv` per vertex, or `corner_uv` / `corner_colour` per face corner (loop) and
+    `face_material` per face (the arm's per-frame look: the vertices stay merged, so smooth shading holds)."""
     me = bpy.data.meshes.new(name)
     nv, nf = len(vertices), len(faces)
     me.vertices.add(nv)
@@ -73,6 +77,15 @@ def _mesh_object(bpy, name: str, vertices: np.ndarray, faces: np.ndarray, uv: np
     if uv is not None:
         layer = me.uv_layers.new(name="UVMap")
         layer.data.foreach_set("uv", np.ascontiguousarray(uv[faces.ravel()], np.float32).ravel())
+    if corner_uv is not None:
+        layer = me.uv_layers.new(name="UVMap")
+        layer.data.foreach_set("uv", np.ascontiguousarray(corner_uv, np.float32).ravel())
+    if corner_colour is not None:
+        col = me.color_attributes.new(name="Col", type="FLOAT_COLOR", domain="CORNER")
+        rgba = np.concatenate([np.asarray(corner_colour, np.float32), np.ones((len(corner_colour), 1), np.float32)], 1)
+        col.data.foreach_set("color", np.ascontiguousarray(rgba).ravel())
+    if face_material is not None:
+        me.polygons.foreach_set("material_index", np.ascontiguousarray(face_material, np.int32))
     me.update(calc_edges=True)
     if smooth:
         me.shade_smooth()
@@ -105,6 +118,16 @@ def _principled(bpy, name: str, m: dict, base_dir: str):
         node.image = bpy.data.images.load(os.path.join(base_dir, tex), check_existing=False)
         node.interpolation = "Linear"
         nt.links.new(node.outputs["Color"], inp["Base Color"])
+        if m.get("vertex_colour"):  # the arm's look: texture x the corner colour attribute (linear)
+            attr = nt.nodes.new("ShaderNodeAttribute")
+            attr.attribute_name = "Col"
+            mul = nt.nodes.new("ShaderNodeMix")
+            mul.data_type = "RGBA"
+            mul.blend_type = "MULTIPLY"
+            mul.inputs["Factor"].default_value = 1.0
+            nt.links.new(node.outputs["Color"], mul.inputs["A"])
+            nt.links.new(attr.outputs["Color"], mul.inputs["B"])
+            nt.links.new(mul.outputs["Result"], inp["Base Color"])
     tone = m.get("tone_variation")
     if tone and not tex:  # skin: low-frequency multiplicative variation of the base colour
         noise = nt.nodes.new("ShaderNodeTexNoise")
@@ -276,10 +299,13 @@ def build_scene(bpy, spec: dict, base_dir: str) -> None:
     arrays = np.load(os.path.join(base_dir, spec["meshes"]))
     for i, m in enumerate(spec["objects"]):
         uv = arrays[m["uv"]] if m.get("uv") else None
-        obj = _mesh_object(bpy, m["name"], arrays[m["vertices"]], arrays[m["faces"]], uv, bool(m.get("smooth")))
+        look = {k: arrays[m[k]] for k in ("corner_uv", "corner_colour", "face_material") if m.get(k)}
+        obj = _mesh_object(bpy, m["name"], arrays[m["vertices"]], arrays[m["faces"]], uv, bool(m.get("smooth")),
+                           **look)
         obj.matrix_world = mu.Matrix(np.asarray(m["camera_from_mesh"], float).tolist())
         obj.pass_index = int(m["pass_index"])
-        obj.data.materials.append(_principled(bpy, f"mat{i}", m["material"], base_dir))
+        for j, mat in enumerate(m.get("materials") or [m["material"]]):  # the arm's look: one per face group
+            obj.data.materials.append(_principled(bpy, f"mat{i}_{j}", mat, base_dir))
     for i, light in enumerate(spec.get("lights", [])):
         _sun(bpy, scene, i, light)
     if spec.get("support_plane"):
