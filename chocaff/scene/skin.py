@@ -44,7 +44,7 @@ CUFF_PROBABILITY = 0.5
 SLEEVE_CUT_M = (0.03, 0.24)
 CUFF_WIDTH_M = (0.012, 0.03)
 #: Tiling of the detail textures (metres per repeat) and their size in texels.
-SKIN_TILE_M = 0.035
+SKIN_TILE_M = 0.08
 CLOTH_TILE_M = (0.05, 0.12)
 DETAIL_SIZE = 128
 SKIN_ROUGHNESS, CLOTH_ROUGHNESS = 0.55, 0.9
@@ -112,7 +112,7 @@ def draw_skin(rng: np.random.Generator, *, sleeves: bool = True) -> SkinDraw:
     jitter = rng.normal(0.0, 0.02, 3) * np.array([1.0, 0.8, 0.8])
     tone = tuple(float(c) for c in np.clip(tone_at(t) + jitter, 0.05, 0.97))
     blotch, redness = float(rng.uniform(0.06, 0.16)), float(rng.uniform(0.03, 0.09))
-    crease, detail = float(rng.uniform(0.15, 0.35)), float(rng.uniform(0.04, 0.1))
+    crease, detail = float(rng.uniform(0.15, 0.35)), float(rng.uniform(0.08, 0.16))
     seed = int(rng.integers(0, 2**31 - 1))
     wear = rng.uniform() < SLEEVE_PROBABILITY
     cut = float(rng.uniform(*SLEEVE_CUT_M))
@@ -175,18 +175,21 @@ def box_uv(vertices: np.ndarray, faces: np.ndarray, tile_m: float) -> np.ndarray
 
 
 def skin_detail_texture(seed: int, contrast: float, size: int = DETAIL_SIZE) -> np.ndarray:
-    """(size, size, 3) uint8 tiling grey texture around 1.0 (sRGB-encoded multiplier ~ 0.8 .. 1):
-    small dark pores and fine elongated hair strokes."""
+    """(size, size, 3) uint8 tiling grey texture (an sRGB-encoded multiplier, mean about 0.88 linear):
+    mottling a few millimetres across, sparse dark freckles and pores, fine hair strokes. Its scale is what a
+    photo at CHOC's resolution resolves (a pixel is 1-2 mm on a forearm half a metre away), not real pores."""
     from scipy.ndimage import gaussian_filter
 
     rng = np.random.default_rng(int(seed))
-    pores = gaussian_filter(rng.normal(size=(size, size)), 0.8, mode="wrap")
-    pores = np.clip(-pores / max(pores.std(), 1e-9) - 1.2, 0.0, None)  # sparse dark spots
-    hair = gaussian_filter(rng.normal(size=(size, size)), (0.5, 5.0), mode="wrap")
-    hair = np.clip(np.abs(hair) / max(hair.std(), 1e-9) - 1.8, 0.0, None)
-    grain = gaussian_filter(rng.normal(size=(size, size)), 1.5, mode="wrap")
-    grain /= max(grain.std(), 1e-9)
-    lin = 0.88 * (1.0 - contrast * (0.9 * pores + 0.8 * hair) + 0.35 * contrast * grain)
+
+    def field(sigma):
+        f = gaussian_filter(rng.normal(size=(size, size)), sigma, mode="wrap")
+        return f / max(f.std(), 1e-9)
+
+    mottle = field(size / 28)
+    spots = np.clip(-field(1.2) - 1.6, 0.0, None)  # sparse dark spots
+    hair = np.clip(np.abs(field((0.6, 5.0))) - 1.9, 0.0, None)
+    lin = 0.88 * (1.0 + contrast * (0.9 * mottle - 1.2 * spots - 1.0 * hair))
     lin = np.clip(lin, 0.3, 1.0)
     srgb = np.where(lin <= 0.0031308, 12.92 * lin, 1.055 * lin ** (1 / 2.4) - 0.055)
     return np.repeat(np.rint(srgb * 255.0).astype(np.uint8)[:, :, None], 3, axis=2)
