@@ -58,14 +58,14 @@ def test_wrist_distance_and_sleeve_faces_follow_the_forearm():
     assert np.allclose(d, m.vertices[:, 0], atol=1e-9)
     draw = dataclasses.replace(S.draw_skin(S.skin_rng(1, 1)),
                                sleeve=S.SleeveDraw(0.05, "stripes", ((0.2, 0.5, 0.3),), 0.08, 0.02, (0.9, 0.9, 0.9), 3))
-    look = S.arm_look(m.vertices, m.faces, draw, d)
+    look = S.arm_look(S.arm_geometry(m.vertices, m.faces, d), draw)
     centre = m.vertices[m.faces].mean(axis=1)[:, 0]
     assert (look.face_group[centre < 0.05] == S.GROUP_SKIN).all()
     assert (look.face_group[(centre >= 0.05) & (centre < 0.07)] == S.GROUP_CUFF).all()
     assert (look.face_group[centre >= 0.07] == S.GROUP_SLEEVE).all()
     assert look.corner_colour.shape == (len(m.faces), 3, 3) and look.corner_uv.shape == (len(m.faces), 3, 2)
-    assert len(look.textures) == len(look.roughness) == 3
-    no_axis = S.arm_look(m.vertices, m.faces, draw, None)  # forearm unknown: skin only
+    assert len(look.textures) == len(look.roughness) == 3  # skin, sleeve, cuff
+    no_axis = S.arm_look(S.arm_geometry(m.vertices, m.faces), draw)  # forearm unknown: skin only
     assert (no_axis.face_group == 0).all() and len(no_axis.textures) == 1
     # the skin's colour is continuous: each vertex gets one colour in every face it belongs to
     skin = look.face_group == 0
@@ -85,7 +85,7 @@ def test_rendered_sleeve_takes_the_cloth_colour_and_skin_the_skin_tone():
     blue = (0.15, 0.3, 0.65)
     draw = dataclasses.replace(S.draw_skin(S.skin_rng(2, 2)), tone_t=0.1, tone_srgb=(0.85, 0.66, 0.55),
                                sleeve=S.SleeveDraw(0.1, "plain", (blue,), 0.08, 0.0, blue, 5))
-    look = S.arm_look(m.vertices, m.faces, draw, d)
+    look = S.arm_look(S.arm_geometry(m.vertices, m.faces, d), draw)
     pose = np.eye(4)
     pose[:3, 3] = (-0.1, 0.0, -0.45)  # the arm's x = 0.1 (where the sleeve starts) on the optical axis
     white = LightSpec((0.0, 0.0, -1.0), (1.0, 1.0, 1.0), 2.5)

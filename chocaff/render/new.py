@@ -178,7 +178,7 @@ class NewFrameJob:
         self._keys: dict[tuple[str, int], str] = {}  # GPU cache key of each loaded mesh (chocaff.render.keys)
         self._photos: dict[str, np.ndarray] = {}
         self._samples: dict[int, np.ndarray] = {}
-        self._arm_axes: dict[int, np.ndarray | None] = {}
+        self._arms: dict[int, Any] = {}  # grasp id -> chocaff.scene.skin.ArmGeometry
         self._grasp_tables: dict[Path, tuple[dict, dict]] = {}
 
     def __getstate__(self) -> dict[str, Any]:
@@ -373,18 +373,19 @@ class NewFrameJob:
         from chocaff.scene.skin import arm_look, draw_skin, skin_rng
 
         draw = draw_skin(skin_rng(self.config.seed, index), sleeves=self.config.sleeves)
-        dist = self._arm_axis(grasp.id, hand_mesh)
-        if draw.sleeve is not None and dist is None:
+        geom = self._arm(grasp.id, hand_mesh)
+        if draw.sleeve is not None and geom.wrist_distance is None:
             draw = replace(draw, sleeve=None, sleeve_note="the grasp table gives no forearm direction and arm length")
-        return draw, arm_look(hand_mesh.vertices, hand_mesh.faces, draw, dist)
+        return draw, arm_look(geom, draw)
 
-    def _arm_axis(self, grasp_id: int, hand_mesh) -> np.ndarray | None:
-        """Per vertex of the grasp's mesh, metres from the wrist along its forearm (chocaff.scene.skin.wrist_distance),
-        from the grasp table's forearm direction and arm length; None when the table has neither (CHOC's grasps)."""
-        if grasp_id not in self._arm_axes:
+    def _arm(self, grasp_id: int, hand_mesh):
+        """The grasp's chocaff.scene.skin.ArmGeometry, once: creases, and per vertex metres from the wrist along the
+        forearm, from the grasp table's forearm direction and arm length (None where the table has neither: CHOC's
+        own grasps)."""
+        if grasp_id not in self._arms:
             from chocaff.core.jsonio import read_json
             from chocaff.hands.grasps import TABLE_NAME, grasp_extras, grasps_dir
-            from chocaff.scene.skin import wrist_distance, wrist_to_end
+            from chocaff.scene.skin import arm_geometry, wrist_distance, wrist_to_end
 
             folder = grasps_dir(self.grasp_roots.get(grasp_id, self.grasp_root))
             table = self._grasp_tables.get(folder)
@@ -396,9 +397,9 @@ class NewFrameJob:
             hand, rows = table
             direction = (rows.get(int(grasp_id)) or {}).get("forearm_direction")
             end = wrist_to_end(hand)
-            self._arm_axes[grasp_id] = (None if direction is None or end is None
-                                        else wrist_distance(hand_mesh.vertices, direction, end))
-        return self._arm_axes[grasp_id]
+            dist = None if direction is None or end is None else wrist_distance(hand_mesh.vertices, direction, end)
+            self._arms[grasp_id] = arm_geometry(hand_mesh.vertices, hand_mesh.faces, dist)
+        return self._arms[grasp_id]
 
     def _frame_photo(self, bg, cloth=None) -> np.ndarray:
         """The background photo, with the frame's tablecloth painted in (below everything else: exact)."""

@@ -26,6 +26,7 @@ The result crosses into `renderers/` (which imports nothing from chocaff) as pla
 
 from __future__ import annotations
 
+import functools
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -47,7 +48,10 @@ CUFF_WIDTH_M = (0.012, 0.03)
 SKIN_TILE_M = 0.08
 CLOTH_TILE_M = (0.05, 0.12)
 DETAIL_SIZE = 128
+CLOTH_SIZE = 64  # 1-2 mm per texel over a tile: what CHOC's resolution shows of a sleeve
 SKIN_ROUGHNESS, CLOTH_ROUGHNESS = 0.55, 0.9
+#: Concavity (chocaff.scene.skin.concavity) where creases start to darken, and the span to full darkening.
+CREASE_FROM, CREASE_FULL = 0.03, 0.15
 GROUP_SKIN, GROUP_SLEEVE, GROUP_CUFF = 0, 1, 2
 
 
@@ -133,16 +137,31 @@ def draw_skin(rng: np.random.Generator, *, sleeves: bool = True) -> SkinDraw:
 # ----------------------------------------------------------------------------------- pure appearance
 
 
-def plane_wave_noise(points: np.ndarray, seed: int, scale_m: float, n: int = 24) -> np.ndarray:
-    """Smooth object-space noise at `points` (metres): a sum of n plane waves of wavelength about
-    `scale_m` in random directions and phases, normalised to unit variance. Seamless on any mesh, and a
-    function of the positions only."""
-    rng = np.random.default_rng(int(seed))
+#: The arm's bank of plane waves (object-space noise): this many, wavelengths log-uniform in this range (metres).
+WAVES = 96
+WAVELENGTH_M = (0.012, 0.08)
+
+
+def wave_bank(points: np.ndarray, n: int = WAVES) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """cos and sin of n plane waves (fixed directions, wavelengths log-uniform in WAVELENGTH_M) at `points`,
+    (N, n) each, and the wavelengths: computed once per mesh, so a frame's noise costs one product."""
+    rng = np.random.default_rng(0x3A7E)
     dirs = rng.normal(size=(n, 3))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    freq = 2.0 * np.pi / (scale_m * rng.uniform(0.7, 1.4, n))
-    phase = rng.uniform(0.0, 2.0 * np.pi, n)
-    return np.cos(np.asarray(points, np.float64) @ (dirs * freq[:, None]).T + phase).sum(axis=1) / np.sqrt(n / 2.0)
+    lam = np.exp(rng.uniform(*np.log(WAVELENGTH_M), n))
+    arg = np.asarray(points, np.float64) @ (dirs * (2.0 * np.pi / lam)[:, None]).T
+    return np.cos(arg), np.sin(arg), lam
+
+
+def plane_wave_noise(bank, rng: np.random.Generator, scale_m: float) -> np.ndarray:
+    """Smooth object-space noise at the bank's points: the bank's waves near wavelength `scale_m` (a
+    log-normal weight, a factor 1.5 wide) with phases drawn from `rng`, normalised to unit variance.
+    Seamless on any mesh (a function of the 3D positions only); cos(a + p) = cos a cos p - sin a sin p."""
+    cos, sin, lam = bank
+    w = np.exp(-0.5 * (np.log(lam / scale_m) / np.log(1.5)) ** 2)
+    phase = rng.uniform(0.0, 2.0 * np.pi, len(lam))
+    w = w / np.sqrt(max(float((w * w).sum()) / 2.0, 1e-12))
+    return cos @ (w * np.cos(phase)) - sin @ (w * np.sin(phase))
 
 
 def concavity(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
@@ -161,7 +180,10 @@ def concavity(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
     lap = adj @ v / deg[:, None] - v
     normals = trimesh.Trimesh(v, f, process=False).vertex_normals
     length = float(np.linalg.norm(v[edges[:, 0]] - v[edges[:, 1]], axis=1).mean()) or 1.0
-    return (lap * normals).sum(axis=1) / length
+    c = (lap * normals).sum(axis=1) / length
+    for _ in range(2):  # triangulated quads alternate 4- and 6-neighbour vertices: smooth out that checkerboard
+        c = 0.5 * c + 0.5 * (adj @ c) / deg
+    return c
 
 
 def box_uv(vertices: np.ndarray, faces: np.ndarray, tile_m: float) -> np.ndarray:
@@ -174,25 +196,58 @@ def box_uv(vertices: np.ndarray, faces: np.ndarray, tile_m: float) -> np.ndarray
     return (uv / tile_m).astype(np.float32)
 
 
-def skin_detail_texture(seed: int, contrast: float, size: int = DETAIL_SIZE) -> np.ndarray:
-    """(size, size, 3) uint8 tiling grey texture (an sRGB-encoded multiplier, mean about 0.88 linear):
-    mottling a few millimetres across, sparse dark freckles and pores, fine hair strokes. Its scale is what a
-    photo at CHOC's resolution resolves (a pixel is 1-2 mm on a forearm half a metre away), not real pores."""
+#: Skin detail textures are drawn from this many cached variants (their contrast is applied per frame).
+DETAIL_VARIANTS = 64
+
+
+@functools.lru_cache(maxsize=DETAIL_VARIANTS)
+def _detail_field(variant: int, size: int) -> np.ndarray:
+    """The detail's relative variation (about zero mean, read-only): grain, minus spots and hair."""
     from scipy.ndimage import gaussian_filter
 
-    rng = np.random.default_rng(int(seed))
+    rng = np.random.default_rng(int(variant))
 
     def field(sigma):
         f = gaussian_filter(rng.normal(size=(size, size)), sigma, mode="wrap")
         return f / max(f.std(), 1e-9)
 
-    mottle = field(size / 28)
+    grain = field(1.0)
     spots = np.clip(-field(1.2) - 1.6, 0.0, None)  # sparse dark spots
     hair = np.clip(np.abs(field((0.6, 5.0))) - 1.9, 0.0, None)
-    lin = 0.88 * (1.0 + contrast * (0.9 * mottle - 1.2 * spots - 1.0 * hair))
-    lin = np.clip(lin, 0.3, 1.0)
+    out = (0.5 * grain - 1.5 * spots - 1.0 * hair).astype(np.float32)
+    out.flags.writeable = False
+    return out
+
+
+def skin_detail_texture(seed: int, contrast: float, size: int = DETAIL_SIZE) -> np.ndarray:
+    """(size, size, 3) uint8 tiling grey texture (an sRGB-encoded multiplier, mean about 0.88 linear):
+    grain, sparse dark freckles and pores, fine hair strokes, about a millimetre across: what a photo at CHOC's
+    resolution resolves (a pixel is 1-2 mm on a forearm half a metre away). Coarser mottling is in the vertex
+    colours: at this scale the seams between box-projected faces stay invisible."""
+    lin = np.clip(0.88 * (1.0 + contrast * _detail_field(int(seed) % DETAIL_VARIANTS, size)), 0.3, 1.0)
     srgb = np.where(lin <= 0.0031308, 12.92 * lin, 1.055 * lin ** (1 / 2.4) - 0.055)
     return np.repeat(np.rint(srgb * 255.0).astype(np.uint8)[:, :, None], 3, axis=2)
+
+
+@dataclass(frozen=True, eq=False)
+class ArmGeometry:
+    """What the look needs of one arm mesh, computed once per grasp (the mesh does not change per frame)."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    crease: np.ndarray  # per vertex 0..1 (concavity, clipped)
+    wrist_distance: np.ndarray | None  # per vertex metres from the wrist along the forearm; None: unknown
+    waves: tuple[np.ndarray, np.ndarray, np.ndarray]  # wave_bank of the vertices
+    unit_uv: np.ndarray  # box_uv at a 1 m tile (a tile of t metres: unit_uv / t)
+
+
+def arm_geometry(vertices: np.ndarray, faces: np.ndarray, wrist_distance: np.ndarray | None = None) -> ArmGeometry:
+    v = np.asarray(vertices, np.float64)
+    f = np.asarray(faces, np.int64)
+    crease = np.clip((concavity(v, f) - CREASE_FROM) / CREASE_FULL, 0.0, 1.0)
+    return ArmGeometry(v, f, crease,
+                       None if wrist_distance is None else np.asarray(wrist_distance, np.float64), wave_bank(v),
+                       box_uv(v, f, 1.0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -210,43 +265,42 @@ class ArmLook:
                 "textures": self.textures, "roughness": self.roughness}
 
 
-def arm_look(vertices: np.ndarray, faces: np.ndarray, draw: SkinDraw,
-             wrist_distance: np.ndarray | None = None) -> ArmLook:
-    """The arm's appearance for this frame (pure). `wrist_distance`: per vertex, metres from the wrist
-    along the forearm (None: unknown, no sleeve)."""
+def arm_look(geom: ArmGeometry, draw: SkinDraw) -> ArmLook:
+    """The arm's appearance for this frame (pure); no sleeve where the wrist distance is unknown."""
     from renderers.rgb_renderer import procedural_texture
 
-    v = np.asarray(vertices, np.float64)
-    f = np.asarray(faces, np.int64)
+    f = geom.faces
+    rng = np.random.default_rng(draw.seed)
     base = srgb_to_linear(draw.tone_srgb)
-    blotch = (0.6 * plane_wave_noise(v, draw.seed, 0.05) + 0.4 * plane_wave_noise(v, draw.seed + 1, 0.02))
-    red = plane_wave_noise(v, draw.seed + 2, 0.04)
+    blotch = (0.5 * plane_wave_noise(geom.waves, rng, 0.05) + 0.35 * plane_wave_noise(geom.waves, rng, 0.025)
+              + 0.3 * plane_wave_noise(geom.waves, rng, 0.014))
+    red = plane_wave_noise(geom.waves, rng, 0.04)
     shade = np.exp(draw.blotch * blotch)[:, None] * (1.0 + draw.redness * red[:, None] * np.array([1.0, -0.4, -0.8]))
-    crease = np.clip(concavity(v, f), 0.0, 1.0)
-    shade = shade * (1.0 - draw.crease * np.sqrt(crease))[:, None]
+    shade = shade * (1.0 - draw.crease * geom.crease)[:, None]
     # the detail texture's mean (~0.88 linear) is divided out so the drawn tone is the skin's mean colour
     colour = np.clip(base[None, :] * shade / 0.85, 0.0, 1.0)
     corner = colour[f].astype(np.float32)
     group = np.zeros(len(f), np.int32)
     textures = [skin_detail_texture(draw.seed, draw.detail)]
     rough = [SKIN_ROUGHNESS]
-    uv = box_uv(v, f, SKIN_TILE_M)
+    uv = geom.unit_uv / SKIN_TILE_M
     s = draw.sleeve
-    if s is not None and wrist_distance is not None:
-        d = np.asarray(wrist_distance, np.float64)[f].mean(axis=1)
+    if s is not None and geom.wrist_distance is not None:
+        d = geom.wrist_distance[f].mean(axis=1)
         group[d >= s.cut_m] = GROUP_SLEEVE
         if s.cuff_m > 0:
             group[(d >= s.cut_m) & (d < s.cut_m + s.cuff_m)] = GROUP_CUFF
-        folds = np.exp(0.12 * plane_wave_noise(v, s.seed, 0.03))[f].astype(np.float32)  # soft folds
+        folds = np.exp(0.12 * plane_wave_noise(geom.waves, rng, 0.03))[f].astype(np.float32)  # soft folds
         cloth = group > 0
         corner[cloth] = folds[cloth][:, :, None] * np.ones(3, np.float32)
-        uv[cloth] = box_uv(v, f[cloth], s.tile_m)
+        uv[cloth] = geom.unit_uv[cloth] / s.tile_m
         pattern = "cardboard" if s.pattern == "plain" else s.pattern
-        textures.append(procedural_texture(pattern, s.seed, s.colours, size=DETAIL_SIZE))
-        cuff = procedural_texture("stripes", s.seed + 1, (s.cuff_colour, tuple(0.8 * c for c in s.cuff_colour)),
-                                  size=DETAIL_SIZE)
-        textures.append(cuff)
-        rough += [CLOTH_ROUGHNESS, CLOTH_ROUGHNESS]
+        textures.append(procedural_texture(pattern, s.seed, s.colours, size=CLOTH_SIZE))
+        rough.append(CLOTH_ROUGHNESS)
+        if s.cuff_m > 0:  # a ribbed band
+            textures.append(procedural_texture("stripes", s.seed + 1,
+                                               (s.cuff_colour, tuple(0.8 * c for c in s.cuff_colour)), size=CLOTH_SIZE))
+            rough.append(CLOTH_ROUGHNESS)
     return ArmLook(corner, uv, group, tuple(textures), tuple(rough))
 
 
