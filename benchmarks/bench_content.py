@@ -28,11 +28,11 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 
-def _run(out: Path, frames: int, workers: int, **kw) -> float:
+def _run(out: Path, frames: int, workers: int, objects: tuple[int, ...] = tuple(range(6)), **kw) -> float:
     from chocaff.render.new import NewDataConfig, run_new_full
 
     shutil.rmtree(out, ignore_errors=True)
-    cfg = NewDataConfig(out=out, object_ids=tuple(range(6)), limit=frames, workers=workers, progress=False,
+    cfg = NewDataConfig(out=out, object_ids=objects, limit=frames, workers=workers, progress=False,
                         contact_sheet=False, protocol="choc_aff", **kw)
     t = time.perf_counter()
     run = run_new_full(cfg)

@@ -81,6 +81,39 @@ def test_principled_mapping_glass_skin_and_texture():
     assert card["roughness"] >= 0.8 and card.get("transmission", 0.0) == 0.0
 
 
+def test_the_arm_look_reaches_the_worker_as_the_raster_path_draws_it():
+    """The arm's per-frame look (chocaff.scene.skin) goes to Blender as per-corner colours and UVs, one material
+    slot per face group and the same textures the raster path uploads."""
+    import dataclasses
+
+    import trimesh
+
+    from chocaff.render.cycles import scene_spec
+    from chocaff.scene import skin as S
+    from chocaff.scene.description import Environment, SceneDescription
+
+    arm = trimesh.creation.cylinder(radius=0.03, height=0.4, sections=24)
+    dist = S.wrist_distance(arm.vertices, (0.0, 0.0, 1.0), 0.2)
+    draw = dataclasses.replace(S.draw_skin(S.skin_rng(0, 1)),
+                               sleeve=S.SleeveDraw(0.05, "checker", ((0.2, 0.5, 0.3),), 0.08, 0.02, (0.9, 0.9, 0.9), 3))
+    look = S.arm_look(S.arm_geometry(arm.vertices, arm.faces, dist), draw)
+    from renderers.rgb_renderer import draw_lighting
+
+    scene = SceneDescription(SMALL, (SceneMesh("grasp:1", arm, np.eye(4), 2, skin_tone=(0.8, 0.6, 0.5),
+                                               appearance=look),), draw_lighting(np.random.default_rng(0)),
+                             Environment(colour=(1.0, 1.0, 1.0)), None, np.zeros((60, 80, 3), np.uint8), "p")
+    spec, arrays, images = scene_spec(scene, CyclesOptions(), 1)
+    obj = spec["objects"][0]
+    n = len(arm.faces)
+    assert arrays[obj["corner_colour"]].shape == (3 * n, 3) and arrays[obj["corner_uv"]].shape == (3 * n, 2)
+    assert np.array_equal(arrays[obj["face_material"]], look.face_group)
+    assert set(np.unique(look.face_group)) == {0, 1, 2} and len(obj["materials"]) == 3
+    assert all(m["vertex_colour"] for m in obj["materials"]) and "subsurface" in obj["materials"][0]
+    for g, m in enumerate(obj["materials"]):
+        assert np.array_equal(images[m["texture"]], look.textures[g])
+        assert m["roughness"] == look.roughness[g]
+
+
 def test_support_plane_in_the_camera_frame_matches_the_sampler():
     from chocaff.choc.poses import camera_from_world
     from chocaff.scene.sampler import height_above_plane
@@ -138,10 +171,11 @@ def test_labels_masks_depth_amodal_identical_between_raster_and_cycles(runs):
             assert (root / "raster" / rel).read_bytes() == (root / "cycles" / rel).read_bytes(), (idx, kind)
         assert ra["sha256"]["rgb"] != rb["sha256"]["rgb"]  # the RGB did come from another backend
         # the same row but for the RGB and what each backend records of its look (light, camera, renderer)
-        scene = ("source", "mode", "sampler", "choc_files", "tablecloth", "distractors")
+        scene = ("source", "mode", "sampler", "choc_files", "tablecloth", "distractors", "skin")
         strip = lambda r: {**r, "sha256": {**r["sha256"], "rgb": None},
                            "extra": {k: v for k, v in r["extra"].items() if k in scene}}
         assert strip(ra) == strip(rb)
+        assert ("skin" in ra["extra"]) == (ra["grasp_id"] is not None)  # both backends drew the same arm look
     assert compared == 5 * FRAMES
     assert {r["object_id"] for r in a.values()} == {BOX, GLASS}
     card = json.loads((root / "cycles" / "dataset.json").read_text())
