@@ -548,6 +548,11 @@ class RgbRenderer:
                 ctx.make_current()
                 self._ibl_state.delete()
                 offscreen._renderer.delete()
+                # pyrender's delete leaves the shadow framebuffer's name set; the bound methods patched onto the
+                # renderer keep it in a reference cycle, so the garbage collector runs its __del__ (delete again)
+                # later, in whichever context is current then: it would delete that context's framebuffer of the
+                # same name (a later run's shadow framebuffer: glBindFramebuffer fails with invalid operation).
+                offscreen._renderer._shadow_fb = None
             finally:
                 offscreen._renderer = offscreen._platform = None  # pyrender's own delete would terminate EGL
                 close_context(ctx, self.platform)

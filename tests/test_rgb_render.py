@@ -242,3 +242,32 @@ def test_closing_one_renderer_keeps_the_others_of_the_process_working():
     out = labels.render([RenderItem("b", box, pose, class_id=3)])
     assert (out.labels == 3).sum() > 100
     labels.close()
+
+
+def test_a_closed_renderer_collected_later_leaves_the_next_ones_shadows_alone():
+    """pyrender's renderer deletes its GL objects again when the garbage collector finally frees it (a
+    reference cycle keeps it until then); a closed RGB renderer must not take the shadow framebuffer of
+    the renderer made after it (same GL name, another context) with it."""
+    import gc
+
+    from renderers.ibl import DirectionalLight, Ibl
+
+    box = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
+    sun = Ibl(sh=np.zeros((9, 3)), atlas=None, specular=False,
+              lights=(DirectionalLight((0.3, -0.6, -0.7), (2.0, 2.0, 2.0), shadows=True),))
+    items = [RgbItem("b", box, _at(-0.5), CERAMIC), RgbItem("c", box, _at(-0.7, x=0.05), CERAMIC)]
+    gc.disable()  # the old renderer must still be alive when the new one makes its shadow framebuffer
+    try:
+        old = RgbRenderer(K)
+        old.render(items, sun)
+        old.close()
+        del old
+        new = RgbRenderer(K)
+        first = new.render(items, sun)
+    finally:
+        gc.enable()
+    gc.collect()  # the old pyrender renderer's __del__ runs now
+    try:
+        assert np.array_equal(new.render(items, sun), first)
+    finally:
+        new.close()
