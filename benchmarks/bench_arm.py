@@ -9,6 +9,8 @@ output folder, full RGB new data at 640x480, the default look otherwise):
 - skin, no sleeves : per-frame tone and texture (--no-sleeves);
 - skin + sleeves : the default (half the arms in a sleeve, some with a cuff);
 - flat tone, again : the first row repeated, to show how far the shared machine drifted during the run.
+Then the look's own CPU cost, without GL: median milliseconds of draw_skin + arm_look over 60 frames, per grasp
+mesh geometry cached as the frame job caches it.
 A short warm-up run (not reported) pays imports, GL start-up and mesh loading first. Prints seconds per
 frame, the rate relative to the first row and the machine load before and after (compare ratios from one run).
 """
@@ -35,6 +37,26 @@ def _run(out: Path, frames: int, objects: tuple[int, ...], grasps: Path | None, 
 
 
 
+def _look_ms(objects: tuple[int, ...], grasps: Path | None) -> float:
+    import time
+
+    import numpy as np
+
+    from chocaff.hands.grasps import grasp_extras, read_grasp_mesh
+    from chocaff.scene.skin import arm_geometry, arm_look, draw_skin, skin_rng, wrist_distance
+
+    rows = grasp_extras(grasps)
+    gid = next(g for g, r in sorted(rows.items()) if r["object_id"] in objects)
+    mesh = read_grasp_mesh(gid, grasps)
+    geom = arm_geometry(mesh.vertices, mesh.faces, wrist_distance(mesh.vertices, rows[gid]["forearm_direction"], 0.3))
+    times = []
+    for i in range(60):
+        t = time.perf_counter()
+        arm_look(geom, draw_skin(skin_rng(0, i)))
+        times.append(time.perf_counter() - t)
+    return 1000.0 * float(np.median(times))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=24)
@@ -53,6 +75,7 @@ def main() -> None:
         base = base or s
         print(f"{name:28s} {s:6.3f} s/frame   rate x{base / s:5.2f}")
     print(f"load after: {os.getloadavg()}")
+    print(f"look alone: {_look_ms(objects, args.grasps):.1f} ms/frame (median, sleeves on)")
     shutil.rmtree(work, ignore_errors=True)
 
 
