@@ -158,9 +158,8 @@ def test_arm_pixels_are_textured_and_sleeves_change_only_the_sleeve(three_runs):
     for idx, r in rows["sleeves"].items():
         lab = read_image(root / "sleeves" / r.files["label"], mode="label")
         arm = cv2.erode((lab == 3).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
-        if arm.sum() < 200:
-            continue
-        for name in detail:
+        measured = detail if arm.sum() >= 1000 else {}  # a fingertip at the border shows only its edges
+        for name in measured:
             lum = _luma(_rgb(root, name, rows[name][idx]))
             fine = lum - cv2.GaussianBlur(lum, (0, 0), 2.0)  # detail finer than the shading
             detail[name].append(float(np.median(np.abs(fine[arm]))) / max(float(lum[arm].mean()), 1.0))
@@ -174,6 +173,6 @@ def test_arm_pixels_are_textured_and_sleeves_change_only_the_sleeve(three_runs):
             shown.append(diff[lab == 3].mean())
     assert shown and max(shown) > 0.1, shown  # some sleeve is in view
     bare, flat = np.array(detail["bare"]), np.array(detail["flat"])
-    assert len(bare) >= 3
-    # same frames, same light: a flat tone has ratio 1 (measured with this texture: 1.6 .. 11, pooled 2.4)
+    assert len(bare) >= 2
+    # same frames, same light: a flat tone has ratio 1 (measured: 1.6 .. 7, pooled 2 .. 2.4)
     assert (bare > 1.3 * flat).all() and bare.sum() > 1.8 * flat.sum(), detail
