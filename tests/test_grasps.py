@@ -92,6 +92,45 @@ def test_every_bundled_grasp_holds_its_container(table, extras, containers):
     print(f"deepest hand vertex over 288 grasps: {worst * 1000:.2f} mm inside")
 
 
+def _edge_crossings(mesh: trimesh.Trimesh) -> int:
+    """Edges of the mesh that pass through one of its own triangles (one sharing no vertex with the edge), found
+    by casting a ray along every edge with trimesh's ray intersector (embree when installed), not with
+    chocaff.hands.fit.self_intersections."""
+    v, f = np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces)
+    e = np.unique(np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1), axis=0)
+    d = v[e[:, 1]] - v[e[:, 0]]
+    length = np.linalg.norm(d, axis=1)
+    loc, ray, tri = mesh.ray.intersects_location(v[e[:, 0]], d / length[:, None], multiple_hits=True)
+    t = np.einsum("ij,ij->i", loc - v[e[ray, 0]], d[ray] / length[ray, None])
+    inside = (t > 1e-6) & (t < length[ray] - 1e-6)
+    apart = ~((f[tri] == e[ray, 0:1]).any(axis=1) | (f[tri] == e[ray, 1:2]).any(axis=1))
+    return int((inside & apart).sum())
+
+
+def test_no_bundled_arm_passes_through_itself(table):
+    """The skinned arm's creases never fold through the skin (issue 15), on every right-hand grasp (left ones are
+    their exact mirror images, tested below), by an independent ray cast along every mesh edge."""
+    bad = {}
+    for gid, g in table.items():
+        if g.hand_side != "right":
+            continue
+        mesh = grasps.read_grasp_mesh(gid)
+        m = trimesh.Trimesh(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces), process=False)
+        n = _edge_crossings(m)
+        if n:
+            bad[gid] = n
+    assert not bad, bad
+
+
+def test_edge_crossing_oracle_sees_a_fold():
+    """The oracle above fails a mesh that passes through itself: two crossed quads of one mesh."""
+    a = trimesh.creation.box((0.1, 0.1, 0.01))
+    b = a.copy()
+    b.apply_transform(trimesh.transformations.rotation_matrix(np.pi / 2, (1, 0, 0)))
+    assert _edge_crossings(a) == 0
+    assert _edge_crossings(trimesh.util.concatenate([a, b])) > 0
+
+
 def test_left_grasps_mirror_right_grasps(table):
     for oid in range(48):
         for t in range(3):

@@ -218,9 +218,17 @@ def test_default_run_from_the_cli_reduced(tmp_path, monkeypatch):
     aff = open_dataset(tmp_path / "aff")
     theirs = {r.index: r for r in aff.all_records()}
     assert len(theirs) == 20
+    exact = 0
     for r in ds.all_records():
         assert theirs[r.index].split == r.split
-        assert np.array_equal(ds.read(r, "label"), aff.read(theirs[r.index], "label")), r.index
+        ours, back = ds.read(r, "label"), aff.read(theirs[r.index], "label")
+        diff = ours != back
+        if not r.extra.get("distractors"):
+            assert not diff.any(), r.index
+            exact += 1
+        else:  # a CHOC root cannot carry distractors: where one hides the object, --choc labels the object
+            assert (ours[diff] == 0).all() and np.isin(back[diff], (1, 2)).all(), r.index
+    assert exact > 0
 
 
 def test_user_backgrounds_without_json(generated, tmp_path):

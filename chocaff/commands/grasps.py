@@ -17,8 +17,9 @@ def register(app: typer.Typer) -> None:
             None, "--objects", help="Only these object ids, e.g. '0-5,29' (the tables then list only them)."
         ),
         hand: str = typer.Option(
-            "procedural", "--hand", help="procedural (the bundled grasps) or anatomical (MakeHuman's CC0 skinned "
-            "forearm and hand, stricter contact rule: no vertex 2 mm inside, >= 4 fingertips, no self-intersection)."
+            "anatomical", "--hand", help="anatomical (the bundled grasps: MakeHuman's CC0 skinned forearm and hand, "
+            "contact rule: no vertex 2 mm inside, >= 4 fingertips within 5 mm, no self-intersection) or procedural "
+            "(chocaff 0.2's box-and-capsule arm, >= 3 fingertips)."
         ),
     ) -> None:
         """Fit right and left hand+arm meshes (bottom, natural, top grasps) to the 48 bundled containers.
@@ -49,11 +50,9 @@ def register(app: typer.Typer) -> None:
                 raise ChocaffError(f"--objects {objects!r}: object ids are 0..47")
         if hand not in ("procedural", "anatomical"):
             raise ChocaffError(f"--hand {hand!r}: expected procedural or anatomical")
-        model = None
-        if hand == "anatomical":
-            from chocaff.hands.anatomy import anatomical_hand
+        from chocaff.hands.build import hand_model
 
-            model = anatomical_hand()
+        model = hand_model(hand)
         target = out if out is not None else bundled_grasps_dir()
         console = Console()
 

@@ -27,6 +27,22 @@ from chocaff.hands.fit import FittedGrasp, alignment_angle, fit_grasp, grasp_met
 from chocaff.hands.grasps import ANGLE_TABLE_NAME, OBJECT_MAP_NAME, TABLE_NAME, bundled_id
 from chocaff.hands.model import DIGITS, default_hand, encode_glb, mirror_y
 
+#: The arm of the bundled grasps and of grasps fitted to a user's containers.
+DEFAULT_HAND = "anatomical"
+HANDS = ("anatomical", "procedural")
+
+
+def hand_model(name: str = DEFAULT_HAND):
+    """The hand model by name: `anatomical` (MakeHuman / MPFB2, CC0, skinned; the default) or `procedural`
+    (the box-and-capsule arm of chocaff 0.2, kept to rebuild old grasp folders)."""
+    if name == "procedural":
+        return default_hand()
+    if name != "anatomical":
+        raise ValueError(f"unknown hand model {name!r} (expected {' or '.join(HANDS)})")
+    from chocaff.hands.anatomy import anatomical_hand
+
+    return anatomical_hand()
+
 #: Realistic skin tones (sRGB, 0..1), light to dark; a grasp takes one by its object and type.
 SKIN_TONES: tuple[tuple[float, float, float], ...] = (
     (0.953, 0.808, 0.706),
@@ -72,7 +88,7 @@ def grasp_rows(object_id: int, container, category, *, model=None, symmetric: bo
     `symmetric`: the container is its own mirror image across the xz plane (the library's are), so a left
     hand is the right one mirrored. Otherwise the right hand is fitted to the mirrored container and that
     grasp mirrored back: a left hand on the container itself, meeting the same contact rule."""
-    model = model or default_hand()
+    model = model or hand_model()
     mirrored = None
     if not symmetric:
         mirrored = container.copy()
@@ -158,7 +174,7 @@ def build_grasp_folder(
     from chocaff.mesh import library
     out = Path(out)
     ids = list(range(len(library.SPECS))) if object_ids is None else [int(i) for i in object_ids]
-    model = model or default_hand()
+    model = model or hand_model()
     rows: list[dict] = []
     for oid in ids:
         gen = library.generate(oid)

@@ -202,8 +202,8 @@ def _top_placement(model: HandModel, shape: _Shape, phi: float, gamma: float, re
 TOP_PRESHAPE = (0.35, 0.9, 0.5)
 
 
-def placements(model: HandModel, shape: _Shape, grasp_type: str) -> list[Placement]:
-    """The candidate placements of one grasp type, in order of preference."""
+def placements(model: HandModel, shape: _Shape, grasp_type: str, tilts: tuple[float, ...] | None = None) -> list[Placement]:
+    """The candidate placements of one grasp type, in order of preference (`tilts`: other wrap tilts)."""
     H = shape.height
     out: list[Placement] = []
     cat = shape.category
@@ -232,7 +232,7 @@ def placements(model: HandModel, shape: _Shape, grasp_type: str) -> list[Placeme
         else:
             heights = (0.55 * H, 0.5 * H, 0.62 * H)
         heights = tuple(min(h, H - 0.005) for h in heights)
-        tilts = (0.55, 0.4, 0.7) if grasp_type == "bottom" else (0.35, 0.2, 0.5)
+        tilts = tilts or ((0.55, 0.4, 0.7) if grasp_type == "bottom" else (0.35, 0.2, 0.5))
         for phi in azimuths:
             for h in heights:
                 for beta in tilts:
@@ -253,9 +253,15 @@ def placements(model: HandModel, shape: _Shape, grasp_type: str) -> list[Placeme
     return out
 
 
+#: Fingers hooked before a wrap meets the object (the hand then closes from there): on a thin stem an open
+#: hand's fingers curl past it onto the palm, a hooked hand wraps it with its fingertips.
+HOOK_PRESHAPE = (0.5, 0.9, 0.5)
+
+
 def extra_placements(model: HandModel, shape: _Shape, grasp_type: str) -> list[Placement]:
     """A wider grid, tried only when `placements` finds no valid grasp: more heights (the lower bowl of a
-    stemmed glass included), tilts and azimuths."""
+    stemmed glass included), tilts and azimuths, then the first placements again with hooked fingers
+    (`HOOK_PRESHAPE`; last, so a grasp the grid finds stays as it was)."""
     H = shape.height
     out: list[Placement] = []
     azimuths = tuple(i * math.pi / 4 for i in range(-4, 4))
@@ -275,6 +281,9 @@ def extra_placements(model: HandModel, shape: _Shape, grasp_type: str) -> list[P
             for gamma in (0.1, 0.3, 0.6):
                 for reach in (0.0, 0.008, -0.012, 0.02):
                     out.append(_top_placement(model, shape, phi, gamma, reach, f"top+ phi={phi:.2f} gamma={gamma:.2f} reach={reach:.3f}"))
+    if grasp_type in ("natural", "bottom"):
+        out.extend(replace(p, preshape=HOOK_PRESHAPE, label=p.label + " hooked")
+                   for p in placements(model, shape, grasp_type, tilts=(0.2, 0.35, 0.55)))
     return out
 
 

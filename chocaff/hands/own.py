@@ -4,12 +4,14 @@ Why: `render --objects DIR` used to give a container without a row in the grasp
 table table-top frames only. The fitter needs nothing CHOC-specific, so any
 labelled container gets the six grasps of a bundled one (bottom, natural and
 top; right and left, numbered like the bundled ones from its object id) under
-the same contact rule. The cache folder is keyed by the sha256 of the USD
-file's bytes (`<stem>.grasps/<first 16 hex digits>/`, a CHOC-layout grasp
-folder), so an edited mesh gets new grasps and an unchanged one is never
-refitted. A file that records no object id is numbered by the run
+the same contact rule, with the same arm (the anatomical MakeHuman arm by
+default). The cache folder is keyed by the hand model and the sha256 of the USD
+file's bytes (`<stem>.grasps/<hand>-<first 16 hex digits>/`, a CHOC-layout grasp
+folder), so an edited mesh or another arm gets new grasps and an unchanged one
+is never refitted. A file that records no object id is numbered by the run
 (chocaff.mesh.label_library.assign_object_ids); its grasp ids follow that id,
-which its bytes do not hold, so its folder also names the id (`<16 hex>-id<N>`). Left hands are fitted on the mirrored container and mirrored back:
+which its bytes do not hold, so its folder also names the id
+(`<hand>-<16 hex>-id<N>`). Left hands are fitted on the mirrored container and mirrored back:
 a user's mesh need not be symmetric as the library's are.
 """
 
@@ -23,29 +25,30 @@ from chocaff.choc.tables import GRASP_TABLE
 CACHE_SUFFIX = ".grasps"
 
 
-def cache_folder(usd: Path, assigned_id: "int | None" = None) -> Path:
-    """Where the grasps of this exact file live (content-addressed; `assigned_id`: the id a run gave a file
-    that records none)."""
+def cache_folder(usd: Path, assigned_id: "int | None" = None, hand: str | None = None) -> Path:
+    """Where the grasps of this exact file, fitted with this hand model, live (content-addressed;
+    `assigned_id`: the id a run gave a file that records none)."""
+    from chocaff.hands.build import DEFAULT_HAND
+
     usd = Path(usd)
     digest = hashlib.sha256(usd.read_bytes()).hexdigest()
     tail = "" if assigned_id is None else f"-id{int(assigned_id)}"
-    return usd.parent / f"{usd.stem}{CACHE_SUFFIX}" / f"{digest[:16]}{tail}"
+    return usd.parent / f"{usd.stem}{CACHE_SUFFIX}" / f"{hand or DEFAULT_HAND}-{digest[:16]}{tail}"
 
 
-def own_grasps(usd: Path, object_id: int, *, assigned: bool = False, model=None) -> Path:
+def own_grasps(usd: Path, object_id: int, *, assigned: bool = False, hand: str | None = None) -> Path:
     """The grasp folder of a labelled container, fitting and writing it first when not cached (`assigned`:
     the file records no id and `object_id` was given by the run). Raises ValueError (naming the object) when
     some grasp type meets no contact rule."""
     from chocaff.core.atomic import write_bytes
-    from chocaff.hands.build import grasp_rows, write_tables
-    from chocaff.hands.model import default_hand
+    from chocaff.hands.build import grasp_rows, hand_model, write_tables
     from chocaff.mesh.usd_io import read_labelled_usd
 
     usd = Path(usd)
-    folder = cache_folder(usd, int(object_id) if assigned else None)
+    folder = cache_folder(usd, int(object_id) if assigned else None, hand)
     if (folder / GRASP_TABLE).is_file():
         return folder
-    model = model or default_hand()
+    model = hand_model(hand) if hand else hand_model()
     lm = read_labelled_usd(usd)
     built = grasp_rows(int(object_id), lm.mesh, lm.category, model=model, symmetric=False)
     for b in built:

@@ -255,7 +255,7 @@ _ROWS: dict[int, tuple] = {
     34: ("mug", "cup", _p(h=0.070, rb=0.028, rt=0.046, t=0.0025, b=0.006, flare=0.6, foot=0.0015, handle=1, hlo=0.30, hhi=0.80, hreach=0.024, ha=0.0055, hb=0.0035), "ceramic", "#f9e79f", 1.0, None, ()),
     38: ("tapered glass", "cup", _p(h=0.120, rb=0.030, rt=0.047, t=0.0015, b=0.004), "plastic", "#cb4335", 1.0, None, ()),
     41: ("mug", "cup", _p(h=0.130, rb=0.045, rt=0.044, t=0.003, b=0.010, foot=0.0025, handle=1, hlo=0.18, hhi=0.82, hreach=0.036, ha=0.008, hb=0.005), "ceramic", "#6e2c00", 1.0, None, ()),
-    44: ("cup", "cup", _p(h=0.080, rb=0.030, rt=0.043, t=0.0025, b=0.007, flare=0.7), "ceramic", "#d5dbdb", 1.0, None, ()),
+    44: ("cup", "cup", _p(h=0.092, rb=0.040, rt=0.043, t=0.0025, b=0.007, flare=0.7), "ceramic", "#d5dbdb", 1.0, None, ()),
     # ---- stem: wine glasses, flutes, goblets, cocktail glasses
     33: ("wine glass", "stem", _p(fr=0.036, ft=0.003, frise=0.006, sr=0.0035, sh=0.080, bowl=0, A=0.043, B=0.070, cut=0.55, t=0.0015), "glass", "#f8f9f9", 0.15, None, ()),
     23: ("cocktail glass", "stem", _p(fr=0.038, ft=0.003, frise=0.006, sr=0.0035, sh=0.085, bowl=1, A=0.058, B=0.070, t=0.0018), "glass", "#f4f6f6", 0.18, None, ()),
