@@ -13,7 +13,7 @@ from chocaff.render import defaults as D
 CHOC_ONLY = ("indices", "link", "no_images", "qc_threshold", "convention")
 NEW_ONLY = ("seed", "frames_per_pair", "table_top_fraction", "backgrounds", "objects", "grasps", "randomise",
             "max_clip", "limit", "renderer", "samples", "denoise", "device", "cycles_threads", "tablecloth",
-            "distractors", "light", "shadows", "camera_effects", "sleeves")
+            "distractors", "distractor_labels", "second_hand", "light", "shadows", "camera_effects", "sleeves")
 
 
 def register(app: typer.Typer) -> None:
@@ -79,7 +79,16 @@ def register(app: typer.Typer) -> None:
                                         "(support_plane.surface \"virtual\", e.g. the bundled room views 000009.jpg-000036.jpg); recorded per frame."),
         distractors: bool = typer.Option(D.DISTRACTORS, "--distractors/--no-distractors", help="New data: on those "
                                          "backgrounds, 0-3 everyday objects (can, book, ball, bottle, carton) stand on "
-                                         "the plane, 2 cm or more from the object and arm, labelled background."),
+                                         "the plane, with 0-2 other containers of the run's library, 2 cm or more "
+                                         "from the object, the arm and each other, labelled background."),
+        distractor_labels: str = typer.Option(D.DISTRACTOR_LABELS, "--distractor-labels", help="New data: background "
+                                              "(default) or affordance: other containers among the distractors carry "
+                                              "their own graspable/contain labels in the split label images (the "
+                                              "CHOC root still describes the held object only); recorded per frame."),
+        second_hand: bool = typer.Option(D.SECOND_HAND, "--second-hand/--no-second-hand", help="New data: on those "
+                                         "backgrounds, about a third of the frames get a second human arm (another "
+                                         "grasp's mesh, no object) resting on the plane, class arm (3), CHOC mask "
+                                         "200; recorded per frame."),
         sleeves: bool = typer.Option(D.SLEEVES, "--sleeves/--no-sleeves", help="New data: half the hand-held frames' "
                                      "arms wear a sleeve of random cloth (from a drawn distance past the wrist, "
                                      "sometimes with a cuff), part of the arm class; labels are the same either way."),
@@ -112,7 +121,8 @@ def register(app: typer.Typer) -> None:
                                executor=executor, ray_address=ray_address, strict=strict, resume=resume,
                                progress=progress, renderer=renderer,
                                cycles=dict(samples=samples, denoise=denoise, device=device, threads=cycles_threads),
-                               tablecloth=tablecloth, distractors=distractors, sleeves=sleeves)
+                               tablecloth=tablecloth, distractors=distractors, sleeves=sleeves,
+                               distractor_labels=distractor_labels, second_hand=second_hand)
             raise typer.Exit(code)
         if labels is None:
             raise ChocaffError("--labels DIR is required with --choc")
@@ -180,7 +190,8 @@ def _render_new(*, out: Path, protocol: str, seed: int, frames_per_pair: int, ta
                 ray_address: Optional[str], strict: bool, resume: bool, progress: bool, renderer: str = D.RENDERER,
                 cycles: Optional[dict] = None, tablecloth: bool = D.TABLECLOTH,
                 distractors: bool = D.DISTRACTORS, light: str = D.LIGHT, shadows: bool = D.SHADOWS,
-                camera_effects: str = D.CAMERA_EFFECTS, sleeves: bool = D.SLEEVES) -> int:
+                camera_effects: str = D.CAMERA_EFFECTS, sleeves: bool = D.SLEEVES,
+                distractor_labels: str = D.DISTRACTOR_LABELS, second_hand: bool = D.SECOND_HAND) -> int:
     """New mixed-reality data from containers, grasps and background photos (chocaff.render.new)."""
     from rich.console import Console
 
@@ -216,7 +227,8 @@ def _render_new(*, out: Path, protocol: str, seed: int, frames_per_pair: int, ta
                            intrinsics=CHOC_INTRINSICS if camera is None else read_intrinsics(camera), limit=limit,
                            resume=resume, progress=progress, executor=executor, ray_address=ray_address, strict=strict,
                            renderer=renderer, cycles=cycles_options, tablecloth=tablecloth, distractors=distractors,
-                           sleeves=sleeves, look=Look.from_options(light, shadows, camera_effects))
+                           sleeves=sleeves, distractor_labels=distractor_labels, second_hand=second_hand,
+                           look=Look.from_options(light, shadows, camera_effects))
     console = Console()
     run = run_new_full(config)
     done_now = len(run.result.records) - run.result.skipped + len(run.result.failures)

@@ -166,6 +166,10 @@ def _consistency(root: Path, r: FrameRecord, images: dict[str, np.ndarray], fram
                 out.append(Issue(str(root / r.files["amodal"]), f"amodal object and affordance object disagree at {n} pixels", frame))
         if aff is not None:
             obj = (label == 1) | (label == 2)
+            if (r.extra or {}).get("distractor_labels") == "affordance" and mask is not None:
+                # other containers carry their own labels in `label` (render --distractor-labels affordance)
+                # while affordance/ and mask/ describe the held object: compare where the mask shows it
+                obj &= (mask != 0) & (mask != MASK_HAND)
             n = int((label[obj] != aff[obj]).sum())
             if n:
                 out.append(Issue(lp, f"label and affordance disagree at {n} object pixels", frame))

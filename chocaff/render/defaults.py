@@ -35,6 +35,8 @@ CYCLES_DEVICE = "CPU"
 CYCLES_THREADS = 0  # 0: cores // workers per Blender process (1 per Ray actor)
 TABLECLOTH = True  # backgrounds whose support surface is "virtual" (rooms) get a tablecloth on the plane
 DISTRACTORS = True  # ... and 0-3 everyday objects standing on that plane (never touching the object or arm)
+DISTRACTOR_LABELS = "background"  # other containers standing there: background, or their own 1/2 in `label` ("affordance")
+SECOND_HAND = True  # ... and, in some frames, a second arm resting on that plane (class arm, CHOC mask 200)
 
 #: The RGB look of new frames (chocaff.scene.look): environment light, plane shadows, camera effects.
 LIGHT = "environment"

@@ -53,6 +53,8 @@ MAX_POSE_ATTEMPTS = 12
 INSTANCE_DISTRACTOR = 3
 CHOC_KINDS = ("rgb", "mask", "depth", "nocs", "annotations", "amodal", "affordance")
 SPLIT_KINDS = ("rgb", "mask", "affordance", "label", "depth", "amodal")
+#: How distractor containers are labelled in the split `label` images (everyday objects are background either way).
+DISTRACTOR_LABEL_MODES = ("background", "affordance")
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,10 @@ class NewDataConfig:
     distractors: bool = defaults.DISTRACTORS
     sleeves: bool = defaults.SLEEVES  # some frames' arms wear a sleeve (chocaff.scene.skin)
     arm_look: bool = True  # per-frame skin tone and texture (chocaff.scene.skin); False: the grasp's flat tone
+    #: other containers among the distractors: "background" (class 0) or "affordance" (their own graspable/contain
+    #: labels in the split `label` images; the CHOC root still describes the held object only)
+    distractor_labels: str = defaults.DISTRACTOR_LABELS
+    second_hand: bool = defaults.SECOND_HAND
     max_clip: float = defaults.MAX_CLIP
     intrinsics: Intrinsics = CHOC_INTRINSICS
     object_ids: tuple[int, ...] | None = None  # restrict to these objects
@@ -94,6 +100,9 @@ class NewDataConfig:
     def __post_init__(self) -> None:
         if self.renderer not in defaults.RENDERERS:
             raise ChocaffError(f"--renderer must be one of {', '.join(defaults.RENDERERS)}, got {self.renderer!r}")
+        if self.distractor_labels not in DISTRACTOR_LABEL_MODES:
+            raise ChocaffError(f"--distractor-labels must be one of {', '.join(DISTRACTOR_LABEL_MODES)}, "
+                               f"got {self.distractor_labels!r}")
 
     def to_json(self) -> dict[str, Any]:
         d = asdict(self)
@@ -180,6 +189,7 @@ class NewFrameJob:
         self._samples: dict[int, np.ndarray] = {}
         self._arms: dict[int, Any] = {}  # grasp id -> chocaff.scene.skin.ArmGeometry
         self._grasp_tables: dict[Path, tuple[dict, dict]] = {}
+        self._hand_samples: dict[int, np.ndarray] = {}
 
     def __getstate__(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in ("config", "frames", "objects", "backgrounds", "grasps", "grasp_root",
@@ -292,7 +302,7 @@ class NewFrameJob:
             raise ChocaffError(f"frame {index}: object {spec.object_id} hidden by the arm, too small, or the arm "
                                f"filling the view in {MAX_POSE_ATTEMPTS} sampled poses (background {bg.name})")
 
-        clutter = self._distractors(rng, bg, cloth, table_rows, plan.annotation, lm, hand_mesh)
+        clutter = self._distractors(rng, bg, cloth, table_rows, plan.annotation, lm, hand_mesh, grasp)
         if clutter:  # they stand clear of object and arm: redraw the frame's z-buffer with them in it
             views = self._label_views(plan.annotation, lm, hand_mesh, clutter)
             amodal = views["alone"] > 0
@@ -357,11 +367,20 @@ class NewFrameJob:
         if hand_mesh is not None:
             meshes.append(SceneMesh(self._keys[("grasp", grasp.id)], hand_mesh, views["cam_hand"], INSTANCE_ARM,
                                     skin_tone=tuple(float(c) for c in grasp.skin_tone), appearance=skin))
+        from chocaff.scene.distractors import ContainerDraw, SecondHandDraw
+
         for d, mesh, pose in clutter:
-            material = {"kind": "cardboard" if d.kind in ("book", "carton") else "plastic",
-                        "base_color": list(d.colour), "roughness": 0.5}
-            meshes.append(SceneMesh(_clutter_key(d) + f":{d.colour}", mesh, pose, INSTANCE_DISTRACTOR,
-                                    material=material))
+            if isinstance(d, SecondHandDraw):
+                tone = tuple(float(c) for c in self.grasps[d.grasp_id].skin_tone)
+                meshes.append(SceneMesh(self._keys[("grasp", d.grasp_id)], mesh, pose, INSTANCE_ARM, skin_tone=tone))
+            elif isinstance(d, ContainerDraw):
+                meshes.append(SceneMesh(self._keys[("object", d.object_id)], mesh.mesh, pose, INSTANCE_DISTRACTOR,
+                                        material=mesh.meta.get("material")))
+            else:
+                material = {"kind": "cardboard" if d.kind in ("book", "carton") else "plastic",
+                            "base_color": list(d.colour), "roughness": 0.5}
+                meshes.append(SceneMesh(_clutter_key(d) + f":{d.colour}", mesh, pose, INSTANCE_DISTRACTOR,
+                                        material=material))
         return meshes
 
     def _skin(self, index: str, grasp, hand_mesh):
@@ -453,27 +472,61 @@ class NewFrameJob:
         top = min(max(bg.support_rows[0], edge + 0.04), 0.9)
         return cloth, (top, 1.0)
 
-    def _distractors(self, rng, bg, cloth, rows, a, lm, hand_mesh) -> tuple:
-        """The frame's distractors on a virtual support plane (when enabled), with their camera poses."""
-        if not (self.config.distractors and bg.surface == "virtual"):
+    def _distractors(self, rng, bg, cloth, rows, a, lm, hand_mesh, grasp=None) -> tuple:
+        """The frame's clutter on a virtual support plane (when enabled): everyday objects and other containers
+        of the run's library (--distractors), a second arm (--second-hand); (draw, mesh, camera pose) each."""
+        cfg = self.config
+        if not ((cfg.distractors or cfg.second_hand) and bg.surface == "virtual"):
             return ()
         from chocaff.choc.poses import transform, world_from_hand, world_from_object, world_to_camera
-        from chocaff.scene.distractors import (distractor_mesh_cached, place_distractors, surface_samples,
-                                               world_from_distractor)
+        from chocaff.scene.distractors import (Shape, distractor_mesh_cached, place_clutter, world_from_distractor,
+                                               world_from_second_hand)
 
-        samples = self._samples.get(a.object_id)
-        if samples is None:
-            samples = self._samples[a.object_id] = surface_samples(lm.mesh)
-        keep = [transform(world_from_object(a), samples)]
+        keep = [transform(world_from_object(a), self._object_samples(a.object_id, lm))]
         if hand_mesh is not None:
             keep.append(transform(world_from_hand(a), np.asarray(hand_mesh.vertices)))
-        draws = place_distractors(rng, np.concatenate(keep), self.config.intrinsics, bg.camera_height_m,
-                                  bg.camera_pitch_deg, rows, far_m=None if cloth is None else cloth.far_m)
-        out = []
-        for d in draws:
-            pose = world_to_camera(world_from_distractor(d, bg.camera_height_m, bg.camera_pitch_deg))
-            out.append((d, distractor_mesh_cached(d), pose))
+        others = tuple(oid for oid in sorted(self.objects) if oid != a.object_id) if cfg.distractors else ()
+        hands = ()
+        if cfg.second_hand:  # another grasp of the run's objects; the other hand side than the held arm's
+            hands = tuple(gid for gid, g in sorted(self.grasps.items()) if g.object_id in self.objects
+                          and gid != a.grasp_id and (grasp is None or g.hand_side != grasp.hand_side))
+
+        def container_shape(oid):
+            other, _ = self._object(oid)
+            return Shape.of(self._object_samples(oid, other))
+
+        drawn = place_clutter(rng, np.concatenate(keep), cfg.intrinsics, bg.camera_height_m, bg.camera_pitch_deg,
+                              rows, far_m=None if cloth is None else cloth.far_m, everyday=cfg.distractors,
+                              containers=others, container_shape=container_shape, hands=hands,
+                              hand_shape=self._hand_shape)
+        h, pitch = bg.camera_height_m, bg.camera_pitch_deg
+        out = [(d, distractor_mesh_cached(d), world_to_camera(world_from_distractor(d, h, pitch)))
+               for d in drawn.everyday]
+        out += [(d, self._object(d.object_id)[0], world_to_camera(world_from_distractor(d, h, pitch)))
+                for d in drawn.containers]
+        if drawn.second_hand is not None:
+            d = drawn.second_hand
+            mesh = self._hand(d.grasp_id)[0]
+            out.append((d, mesh, world_to_camera(world_from_second_hand(d, mesh.vertices, h, pitch))))
         return tuple(out)
+
+    def _object_samples(self, object_id: int, lm) -> np.ndarray:
+        samples = self._samples.get(object_id)
+        if samples is None:
+            from chocaff.scene.distractors import surface_samples
+
+            samples = self._samples[object_id] = surface_samples(lm.mesh)
+        return samples
+
+    def _hand_shape(self, grasp_id: int) -> tuple[np.ndarray, np.ndarray]:
+        """A grasp mesh's vertices and surface samples (for the second arm's resting frame and its gap test)."""
+        mesh = self._hand(grasp_id)[0]
+        samples = self._hand_samples.get(grasp_id)
+        if samples is None:
+            from chocaff.scene.distractors import surface_samples
+
+            samples = self._hand_samples[grasp_id] = surface_samples(mesh)
+        return np.asarray(mesh.vertices), samples
 
     def _label_views(self, a, lm, hand_mesh, clutter=()) -> dict[str, Any]:
         from chocaff.choc.poses import camera_from_hand, camera_from_object, nocs_matrix
@@ -488,13 +541,26 @@ class NewFrameJob:
         if hand_mesh is not None:
             cam_hand = camera_from_hand(a, convention="opengl")
             items.append(RenderItem(self._keys[("grasp", a.grasp_id)], hand_mesh, cam_hand, int(Affordance.ARM), 2))
-        # distractors: background class, instance 3 (CHOC mask 0), no NOCS frame; in the object-alone pass too,
-        # since the CHOC-AFF `affordance` image leaves out the hand only. The object alone (CHOC-AFF's affordance
-        # image and CHOC's amodal NOCS) is one exact pass: labels and NOCS share its coverage and z-buffer.
-        near = [RenderItem(_clutter_key(d), mesh, pose, 0, INSTANCE_DISTRACTOR) for d, mesh, pose in clutter]
+        # distractors: instance 3 (CHOC mask 0), no NOCS frame; in the object-alone pass too, since the CHOC-AFF
+        # `affordance` image leaves out the hand only. There they are background always (the CHOC root describes the
+        # held object); in the full pass other containers carry their own face labels with --distractor-labels
+        # affordance. A second arm is class arm, instance 2 (CHOC mask 200), full pass only (it is a hand). The
+        # object alone (CHOC-AFF's affordance image and CHOC's amodal NOCS) is one exact pass: labels and NOCS
+        # share its coverage and z-buffer.
+        from chocaff.scene.distractors import ContainerDraw, SecondHandDraw
+
+        own = None if self.config.distractor_labels == "affordance" else 0
+        near, near_alone = [], []
+        for d, mesh, pose in clutter:
+            if isinstance(d, SecondHandDraw):
+                near.append(RenderItem(self._keys[("grasp", d.grasp_id)], mesh, pose, int(Affordance.ARM), 2))
+                continue
+            key = self._keys[("object", d.object_id)] if isinstance(d, ContainerDraw) else _clutter_key(d)
+            near.append(RenderItem(key, mesh, pose, own if isinstance(d, ContainerDraw) else 0, INSTANCE_DISTRACTOR))
+            near_alone.append(RenderItem(key, mesh, pose, 0, INSTANCE_DISTRACTOR))
         if hand_mesh is not None or near:
             full = self._labels.render(items + near, outputs=("labels", "depth", "instance"))
-            alone = self._labels.render([obj_item] + near, outputs=("labels", "nocs"))
+            alone = self._labels.render([obj_item] + near_alone, outputs=("labels", "nocs"))
         else:
             full = alone = self._labels.render(items, outputs=("labels", "depth", "instance", "nocs"))
         # CHOC depth holds the object and the hand only
@@ -547,11 +613,30 @@ class NewFrameJob:
             extra={"source": "new", "mode": plan.mode, "sampler": {**plan.to_json(), "pose_attempts": attempts},
                    **look,  # lighting, randomisation, contact_shadow, plane_shadow, camera, renderer (chocaff.scene.look)
                    **({"tablecloth": cloth.to_json()} if cloth is not None else {}),
-                   **({"distractors": [d.to_json() for d, _, _ in clutter]} if clutter else {}),
+                   **_clutter_json(clutter, self.config.distractor_labels),
                    "choc_files": {k: p.relative_to(out).as_posix() for k, p in choc_paths.items()}
                    | {"annotations": ann_path.relative_to(out).as_posix()}}
         )
         return record, None, extra_files
+
+
+def _clutter_json(clutter, labels_mode: str) -> dict:
+    """The frame's clutter draws for the manifest row: `distractors` (everyday objects), `distractor_containers`
+    (with `distractor_labels`, how they are labelled) and `second_hand`; each key only when drawn."""
+    from chocaff.scene.distractors import ContainerDraw, SecondHandDraw
+
+    everyday = [d.to_json() for d, _, _ in clutter if not isinstance(d, (ContainerDraw, SecondHandDraw))]
+    containers = [d.to_json() for d, _, _ in clutter if isinstance(d, ContainerDraw)]
+    hands = [d.to_json() for d, _, _ in clutter if isinstance(d, SecondHandDraw)]
+    out: dict = {}
+    if everyday:
+        out["distractors"] = everyday
+    if containers:
+        out["distractor_containers"] = containers
+        out["distractor_labels"] = labels_mode
+    if hands:
+        out["second_hand"] = hands[0]
+    return out
 
 
 def _clutter_key(d) -> str:

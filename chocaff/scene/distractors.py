@@ -255,45 +255,48 @@ def _shape(kind: str, size: tuple[float, float, float]):
     return mesh, surface_samples(mesh), centre, float(np.linalg.norm(mesh.vertices - centre, axis=1).max())
 
 
-def place_distractors(rng: np.random.Generator, keep_out_world: np.ndarray, k: Intrinsics, camera_height_m: float,
-                      pitch_deg: float, rows: tuple[float, float], *, count: int | None = None,
-                      far_m: float | None = None) -> tuple[DistractorDraw, ...]:
-    """Up to `count` (else 0..MAX_DISTRACTORS drawn) distractors on the plane inside the image rows `rows`,
-    each at least MIN_GAP_M from `keep_out_world` (surface samples of the held object and the arm, CHOC world)
-    and from the others; a candidate that does not fit is dropped, never pushed into something. A candidate
-    whose bounding sphere is MIN_GAP_M clear of everything is accepted without the sample test."""
-    from scipy.spatial import cKDTree
+class _Placer:
+    """Places shapes one by one on the plane, each at least MIN_GAP_M from the keep-out samples (held object
+    and arm) and from everything placed before it; a candidate that does not fit is dropped, never pushed into
+    something. A candidate whose bounding sphere is MIN_GAP_M clear of everything skips the sample test."""
 
-    n_want = int(rng.integers(0, MAX_DISTRACTORS + 1)) if count is None else int(count)
-    keep = np.asarray(keep_out_world, dtype=np.float64).reshape(-1, 3)
-    tree = cKDTree(keep) if len(keep) else None
-    placed: list[tuple[np.ndarray, float, np.ndarray]] = []  # centre, radius, samples (world)
-    out: list[DistractorDraw] = []
-    n, right, fwd = plane_frame(pitch_deg)
-    for _ in range(n_want):
-        kind, size, colour = _draw_one(rng)
-        _, samples, centre0, radius = _shape(kind, size)
+    def __init__(self, keep_out_world: np.ndarray, k: Intrinsics, camera_height_m: float, pitch_deg: float,
+                 rows: tuple[float, float], far_m: float | None) -> None:
+        from scipy.spatial import cKDTree
+
+        keep = np.asarray(keep_out_world, dtype=np.float64).reshape(-1, 3)
+        self.tree = cKDTree(keep) if len(keep) else None
+        self.placed: list[tuple[np.ndarray, float, np.ndarray]] = []  # centre, radius, samples (world)
+        self.k, self.h, self.pitch, self.rows, self.far_m = k, camera_height_m, pitch_deg, rows, far_m
+
+    def place(self, rng: np.random.Generator, samples: np.ndarray, centre0: np.ndarray, radius: float, make):
+        """`make(right_m, forward_m, yaw_deg)` -> the draw; samples/centre0/radius in the shape's standing frame
+        (origin on the plane, z up). Up to 12 positions are tried; returns the draw or None."""
+        from scipy.spatial import cKDTree
+
+        k, h = self.k, self.h
+        n, right, fwd = plane_frame(self.pitch)
         for _try in range(12):
             u = rng.uniform(0, k.width)
-            v = rng.uniform(rows[0] * k.height, rows[1] * k.height)
+            v = rng.uniform(self.rows[0] * k.height, self.rows[1] * k.height)
             yaw = float(rng.uniform(-180, 180))
             ray = np.array([(u - k.cx) / k.fx, 1.0, -(v - k.cy) / k.fy])
             denom = float(ray @ n)
             if denom >= -1e-6:
                 continue
-            p = ray * (-camera_height_m / denom)
-            d = DistractorDraw(kind, size, colour, float(p @ right), float(p @ fwd - (-camera_height_m * n) @ fwd), yaw)
-            if far_m is not None and d.forward_m > far_m - 0.05:
+            p = ray * (-h / denom)
+            d = make(float(p @ right), float(p @ fwd - (-h * n) @ fwd), yaw)
+            if self.far_m is not None and d.forward_m > self.far_m - 0.05:
                 continue
-            pose = world_from_distractor(d, camera_height_m, pitch_deg)
+            pose = world_from_distractor(d, h, self.pitch)
             centre = pose[:3, :3] @ centre0 + pose[:3, 3]
             world = None
-            if tree is not None and tree.query(centre)[0] < radius + MIN_GAP_M:
+            if self.tree is not None and self.tree.query(centre)[0] < radius + MIN_GAP_M:
                 world = samples @ pose[:3, :3].T + pose[:3, 3]
-                if tree.query(world, k=1, distance_upper_bound=MIN_GAP_M)[0].min() < MIN_GAP_M:
+                if self.tree.query(world, k=1, distance_upper_bound=MIN_GAP_M)[0].min() < MIN_GAP_M:
                     continue
             clash = False
-            for c2, r2, s2 in placed:
+            for c2, r2, s2 in self.placed:
                 if np.linalg.norm(centre - c2) < radius + r2 + MIN_GAP_M:
                     world = samples @ pose[:3, :3].T + pose[:3, 3] if world is None else world
                     if cKDTree(s2).query(world, k=1, distance_upper_bound=MIN_GAP_M)[0].min() < MIN_GAP_M:
@@ -301,10 +304,152 @@ def place_distractors(rng: np.random.Generator, keep_out_world: np.ndarray, k: I
                         break
             if clash:
                 continue
-            out.append(d)
-            placed.append((centre, radius, samples @ pose[:3, :3].T + pose[:3, 3] if world is None else world))
-            break
-    return tuple(out)
+            self.placed.append((centre, radius, samples @ pose[:3, :3].T + pose[:3, 3] if world is None else world))
+            return d
+        return None
+
+    def place_everyday(self, rng: np.random.Generator, count: int) -> list[DistractorDraw]:
+        out = []
+        for _ in range(count):
+            kind, size, colour = _draw_one(rng)
+            _, samples, centre0, radius = _shape(kind, size)
+            d = self.place(rng, samples, centre0, radius, lambda r, f, y: DistractorDraw(kind, size, colour, r, f, y))
+            if d is not None:
+                out.append(d)
+        return out
+
+
+def place_distractors(rng: np.random.Generator, keep_out_world: np.ndarray, k: Intrinsics, camera_height_m: float,
+                      pitch_deg: float, rows: tuple[float, float], *, count: int | None = None,
+                      far_m: float | None = None) -> tuple[DistractorDraw, ...]:
+    """Up to `count` (else 0..MAX_DISTRACTORS drawn) everyday distractors on the plane inside the image rows
+    `rows`, each at least MIN_GAP_M from `keep_out_world` (surface samples of the held object and the arm, CHOC
+    world) and from the others (`_Placer`)."""
+    n_want = int(rng.integers(0, MAX_DISTRACTORS + 1)) if count is None else int(count)
+    return tuple(_Placer(keep_out_world, k, camera_height_m, pitch_deg, rows, far_m).place_everyday(rng, n_want))
+
+
+# ------------------------------------------------------------- other containers and a second hand
+
+MAX_CONTAINERS = 2  # other containers of the run's library per frame: 0..MAX_CONTAINERS drawn
+SECOND_HAND_PROBABILITY = 0.35  # share of (virtual-plane) frames with a second arm resting on the plane
+SECOND_HAND_CLEARANCE_M = 0.002  # the resting arm's lowest point above the plane
+
+
+@dataclass(frozen=True)
+class ContainerDraw:
+    """Another container of the run's library standing upright on the plane (its own bottom-centre origin)."""
+
+    object_id: int
+    right_m: float
+    forward_m: float
+    yaw_deg: float
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class SecondHandDraw:
+    """A second arm (a grasp mesh of the run's table, without its object) resting on the plane: laid along its
+    long axis, turned by `roll_deg` about it, its lowest point SECOND_HAND_CLEARANCE_M above the plane."""
+
+    grasp_id: int
+    roll_deg: float
+    right_m: float
+    forward_m: float
+    yaw_deg: float
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Shape:
+    """What placement needs of a mesh in its standing frame: surface samples, bounding-sphere centre and radius."""
+
+    samples: np.ndarray
+    centre: np.ndarray
+    radius: float
+
+    @classmethod
+    def of(cls, samples: np.ndarray) -> "Shape":
+        samples = np.asarray(samples, dtype=np.float64)
+        centre = 0.5 * (samples.min(axis=0) + samples.max(axis=0))
+        return cls(samples, centre, float(np.linalg.norm(samples - centre, axis=1).max()))
+
+
+def resting_frame(vertices: np.ndarray, roll_deg: float) -> np.ndarray:
+    """4x4 standing frame <- arm mesh: the arm's long (principal) axis along x, turned `roll_deg` about it,
+    centred over the origin and lifted so its lowest vertex is SECOND_HAND_CLEARANCE_M above z = 0 (the plane).
+    Pure function of the vertices: the recorded (grasp id, roll) reproduce it."""
+    v = np.asarray(vertices, dtype=np.float64)
+    mean = v.mean(axis=0)
+    _, _, vt = np.linalg.svd(v - mean, full_matrices=False)
+    axes = vt.copy()
+    for i in range(3):  # fix each axis' sign by the data (SVD's sign is arbitrary): deterministic
+        proj = (v - mean) @ axes[i]
+        if abs(proj.max()) < abs(proj.min()):
+            axes[i] = -axes[i]
+    if np.linalg.det(axes) < 0:
+        axes[2] = -axes[2]
+    c, s = math.cos(math.radians(roll_deg)), math.sin(math.radians(roll_deg))
+    roll = np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
+    rot = roll @ axes
+    p = (v - mean) @ rot.T
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    m = np.eye(4)
+    m[:3, :3] = rot
+    m[:3, 3] = -rot @ mean + np.array([-(lo[0] + hi[0]) / 2, -(lo[1] + hi[1]) / 2, SECOND_HAND_CLEARANCE_M - lo[2]])
+    return m
+
+
+def world_from_second_hand(d: SecondHandDraw, vertices: np.ndarray, camera_height_m: float,
+                           pitch_deg: float) -> np.ndarray:
+    """4x4 CHOC-world pose of the resting second arm's mesh (the grasp mesh as read, in its own coordinates)."""
+    return world_from_distractor(d, camera_height_m, pitch_deg) @ resting_frame(vertices, d.roll_deg)
+
+
+@dataclass(frozen=True)
+class Clutter:
+    """One frame's clutter draws, as recorded in the manifest (`extra.distractors`, `extra.distractor_containers`,
+    `extra.second_hand`)."""
+
+    everyday: tuple[DistractorDraw, ...] = ()
+    containers: tuple[ContainerDraw, ...] = ()
+    second_hand: SecondHandDraw | None = None
+
+
+def place_clutter(rng: np.random.Generator, keep_out_world: np.ndarray, k: Intrinsics, camera_height_m: float,
+                  pitch_deg: float, rows: tuple[float, float], *, far_m: float | None = None,
+                  everyday: bool = True, containers: tuple[int, ...] = (), container_shape=None,
+                  hands: tuple[int, ...] = (), hand_shape=None, hand_probability: float = SECOND_HAND_PROBABILITY,
+                  ) -> Clutter:
+    """Everyday objects (0..MAX_DISTRACTORS), other containers (0..MAX_CONTAINERS distinct ids drawn from `containers`;
+    `container_shape(id)` -> Shape standing on its bottom) and, with `hand_probability`, a second arm (a grasp
+    id drawn from `hands`; `hand_shape(id)` -> (vertices, surface samples) of its mesh as read), in that order, all through
+    one `_Placer`: nothing comes within MIN_GAP_M of the held object, its arm or each other. The draw order is
+    fixed, and a part with no candidates draws nothing (so switching it off leaves the others' draws alone)."""
+    placer = _Placer(keep_out_world, k, camera_height_m, pitch_deg, rows, far_m)
+    ev = tuple(placer.place_everyday(rng, int(rng.integers(0, MAX_DISTRACTORS + 1)))) if everyday else ()
+    cont: list[ContainerDraw] = []
+    if containers:
+        n = min(int(rng.integers(0, MAX_CONTAINERS + 1)), len(containers))
+        for i in rng.choice(len(containers), size=n, replace=False):  # no container twice in one frame
+            oid = int(containers[int(i)])
+            sh = container_shape(oid)
+            d = placer.place(rng, sh.samples, sh.centre, sh.radius, lambda r, f, y: ContainerDraw(oid, r, f, y))
+            if d is not None:
+                cont.append(d)
+    hand = None
+    if hands and rng.random() < hand_probability:
+        gid = int(hands[int(rng.integers(len(hands)))])
+        roll = float(rng.uniform(0.0, 360.0))
+        vertices, samples = hand_shape(gid)
+        rest = resting_frame(vertices, roll)
+        sh = Shape.of(np.asarray(samples, dtype=np.float64) @ rest[:3, :3].T + rest[:3, 3])
+        hand = placer.place(rng, sh.samples, sh.centre, sh.radius, lambda r, f, y: SecondHandDraw(gid, roll, r, f, y))
+    return Clutter(ev, tuple(cont), hand)
 
 
 def distractor_mesh_cached(d: DistractorDraw):
