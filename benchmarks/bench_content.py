@@ -1,12 +1,16 @@
 """Cost per frame of the new scene content, before/after in one run (issue 15).
 
     .venv/bin/python benchmarks/bench_content.py               # 24 frames per row, one worker
-    .venv/bin/python benchmarks/bench_content.py --frames 96 --workers 2
+    .venv/bin/python benchmarks/bench_content.py --frames 96
 
 Rows (same objects, seed and frame plan size; each a fresh output folder, full RGB new data):
 - before : the bundled photos (backgrounds/), as `chocaff render` renders them by default;
-- rooms, cloth + clutter : backgrounds/rooms (HDRI views) with the per-frame tablecloth and distractors (defaults);
-- rooms, no clutter : --no-distractors (what the distractors cost);
+- rooms, cloth + clutter : backgrounds/rooms (HDRI views) with the per-frame tablecloth, everyday objects, other
+  containers and a second arm (defaults);
+- rooms, no second hand : --no-second-hand (what the second arm costs);
+- rooms, everyday only : also no other containers (MAX_CONTAINERS patched to 0: in-process, so --workers 1 only),
+  i.e. the clutter as it was before containers and the second arm;
+- rooms, no clutter : --no-distractors --no-second-hand (what all clutter costs);
 - rooms, neither : --no-tablecloth --no-distractors (what the cloth costs on top);
 - before, again : the first row repeated, to show how much the shared machine drifted during the run.
 A short warm-up run (not reported) pays imports, GL start-up and mesh loading first.
@@ -28,15 +32,22 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
 
-def _run(out: Path, frames: int, workers: int, objects: tuple[int, ...] = tuple(range(6)), **kw) -> float:
+def _run(out: Path, frames: int, workers: int, objects: tuple[int, ...] = tuple(range(6)),
+         max_containers: int | None = None, **kw) -> float:
     from chocaff.render.new import NewDataConfig, run_new_full
+    from chocaff.scene import distractors
 
     shutil.rmtree(out, ignore_errors=True)
     cfg = NewDataConfig(out=out, object_ids=objects, limit=frames, workers=workers, progress=False,
                         contact_sheet=False, protocol="choc_aff", **kw)
-    t = time.perf_counter()
-    run = run_new_full(cfg)
-    dt = time.perf_counter() - t
+    keep = distractors.MAX_CONTAINERS
+    distractors.MAX_CONTAINERS = keep if max_containers is None else max_containers
+    try:
+        t = time.perf_counter()
+        run = run_new_full(cfg)
+        dt = time.perf_counter() - t
+    finally:
+        distractors.MAX_CONTAINERS = keep
     if run.result.failures:
         raise SystemExit(f"{len(run.result.failures)} frames failed in {out}")
     return dt / frames
@@ -49,13 +60,18 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=24)
     ap.add_argument("--workers", type=int, default=1)
     args = ap.parse_args()
+    if args.workers != 1:
+        raise SystemExit("the 'everyday only' row patches a module constant in this process: use --workers 1")
     work = Path(tempfile.mkdtemp(prefix="chocaff-bench-content-"))
     print(f"load before: {os.getloadavg()}")
     rooms = backgrounds_dir() / "rooms"
     _run(work / "warm", max(4, args.frames // 4), args.workers)  # imports, GL, mesh caches: not measured
     rows = [("before (bundled photos)", {}), ("rooms, cloth + clutter", {"backgrounds": rooms}),
-            ("rooms, no clutter", {"backgrounds": rooms, "distractors": False}),
-            ("rooms, neither", {"backgrounds": rooms, "tablecloth": False, "distractors": False}),
+            ("rooms, no second hand", {"backgrounds": rooms, "second_hand": False}),
+            ("rooms, everyday only", {"backgrounds": rooms, "second_hand": False, "max_containers": 0}),
+            ("rooms, no clutter", {"backgrounds": rooms, "distractors": False, "second_hand": False}),
+            ("rooms, neither", {"backgrounds": rooms, "tablecloth": False, "distractors": False,
+                                "second_hand": False}),
             ("before, again", {})]
     base = None
     for i, (name, kw) in enumerate(rows):
