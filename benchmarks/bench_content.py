@@ -3,18 +3,17 @@
     .venv/bin/python benchmarks/bench_content.py               # 24 frames per row, one worker
     .venv/bin/python benchmarks/bench_content.py --frames 96
 
-Rows (same objects, seed and frame plan size; each a fresh output folder, full RGB new data):
-- before : the bundled photos (backgrounds/), as `chocaff render` renders them by default;
-- rooms, cloth + clutter : backgrounds/rooms (HDRI views) with the per-frame tablecloth, everyday objects, other
-  containers and a second arm (defaults);
-- rooms, no second hand : --no-second-hand (what the second arm costs);
-- rooms, everyday only : also no other containers (MAX_CONTAINERS patched to 0: in-process, so --workers 1 only),
-  i.e. the clutter as it was before containers and the second arm;
-- rooms, no clutter : --no-distractors --no-second-hand (what all clutter costs);
-- rooms, neither : --no-tablecloth --no-distractors (what the cloth costs on top);
-- before, again : the first row repeated, to show how much the shared machine drifted during the run.
+Rows (same objects, seed and frame plan size; each a fresh output folder, full RGB new data), all on the default
+set's backgrounds whose support plane is "virtual" (the room views: the only ones that get cloth and clutter):
+- neither : --no-tablecloth --no-distractors --no-second-hand (the base);
+- cloth only : --no-distractors --no-second-hand (what the cloth costs);
+- everyday only : cloth and 0-3 everyday objects (MAX_CONTAINERS patched to 0: in-process, so --workers 1 only),
+  the clutter as it was before other containers and the second arm;
+- no second hand : cloth, everyday objects and other containers (--no-second-hand);
+- all (defaults) : cloth, everyday objects, other containers and a second arm;
+- neither, again : the first row repeated, to show how much the shared machine drifted during the run.
 A short warm-up run (not reported) pays imports, GL start-up and mesh loading first.
-Prints seconds per frame and the rate relative to `before`, plus the machine load before and after
+Prints seconds per frame and the rate relative to `neither`, plus the machine load before and after
 (the machine is shared: compare ratios from one run, not absolute numbers across runs).
 """
 
@@ -64,20 +63,21 @@ def main() -> None:
         raise SystemExit("the 'everyday only' row patches a module constant in this process: use --workers 1")
     work = Path(tempfile.mkdtemp(prefix="chocaff-bench-content-"))
     print(f"load before: {os.getloadavg()}")
-    rooms = backgrounds_dir() / "rooms"
-    _run(work / "warm", max(4, args.frames // 4), args.workers)  # imports, GL, mesh caches: not measured
-    rows = [("before (bundled photos)", {}), ("rooms, cloth + clutter", {"backgrounds": rooms}),
-            ("rooms, no second hand", {"backgrounds": rooms, "second_hand": False}),
-            ("rooms, everyday only", {"backgrounds": rooms, "second_hand": False, "max_containers": 0}),
-            ("rooms, no clutter", {"backgrounds": rooms, "distractors": False, "second_hand": False}),
-            ("rooms, neither", {"backgrounds": rooms, "tablecloth": False, "distractors": False,
-                                "second_hand": False}),
-            ("before, again", {})]
+    from chocaff.core.camera import CHOC_INTRINSICS as K
+    from chocaff.scene.backgrounds import read_backgrounds
+
+    rooms = tuple(b.name for b in read_backgrounds(backgrounds_dir(), size=(K.width, K.height))
+                  if b.surface == "virtual")
+    _run(work / "warm", max(4, args.frames // 4), args.workers, background_names=rooms)  # imports, GL, caches
+    off = {"tablecloth": False, "distractors": False, "second_hand": False}
+    rows = [("neither", off), ("cloth only", {"distractors": False, "second_hand": False}),
+            ("everyday only", {"second_hand": False, "max_containers": 0}),
+            ("no second hand", {"second_hand": False}), ("all (defaults)", {}), ("neither, again", off)]
     base = None
     for i, (name, kw) in enumerate(rows):
-        spf = _run(work / str(i), args.frames, args.workers, **kw)
+        spf = _run(work / str(i), args.frames, args.workers, background_names=rooms, **kw)
         base = base or spf
-        print(f"{name:<26} {spf * 1000:8.1f} ms/frame   rate {base / spf:5.2f} x before", flush=True)
+        print(f"{name:<26} {spf * 1000:8.1f} ms/frame   rate {base / spf:5.2f} x neither", flush=True)
     print(f"load after: {os.getloadavg()}")
     shutil.rmtree(work, ignore_errors=True)
 

@@ -23,7 +23,7 @@ from chocaff.core.classes import MASK_HAND
 from chocaff.scene import distractors as D
 
 K = CHOC_INTRINSICS.with_size(320, 240)
-ROOMS = backgrounds_dir() / "rooms"
+ROOMS = backgrounds_dir()  # the default set; its room views have a "virtual" support plane
 OBJECTS = (0, 1, 3, 7)  # cereal box, two mugs, a cup: open and closed containers
 
 
@@ -47,10 +47,13 @@ def _run(out: Path, **kw):
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
+    from renderers.label_renderer import process_renderer
+
     base = tmp_path_factory.mktemp("clutter")
     _run(base / "aff", distractor_labels="affordance", workers=1)
     _run(base / "bg", distractor_labels="background", workers=2)
-    return base / "aff", base / "bg"
+    yield base / "aff", base / "bg"
+    process_renderer(K).close()  # the rebuild renders' GL context: leave none behind for later tests' jobs
 
 
 def _scenes(out: Path):
