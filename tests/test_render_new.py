@@ -61,7 +61,7 @@ def generated(tmp_path_factory):
     lib, gdir = build_assets(root / "assets")
     cfg = NewDataConfig(out=root / "out", seed=5, frames_per_pair=2, table_top_fraction=0.25, objects=lib, grasps=gdir,
                         background_names=("000000.png", "000001.png", "000002.png"), workers=1, progress=False,
-                        contact_sheet=True)
+                        contact_sheet=True, second_hand=False)  # the second arm: tests/test_clutter.py
     run = run_new_full(cfg)
     return cfg, run, lib, gdir
 
@@ -95,7 +95,8 @@ def test_choc_root_encodings_and_annotations(generated):
         rgb = read_image(frame_path(out, "rgb", i), mode="rgb")
         assert rgb.shape == (480, 640, 3)
         if a.grasp_id is None:
-            assert r.extra["mode"] == "table" and not (mask == MASK_HAND).any() and a.initial_rotation is None
+            assert r.extra["mode"] == "table" and a.initial_rotation is None
+            assert "second_hand" in r.extra or not (mask == MASK_HAND).any()  # only a resting second arm is hand
         else:
             assert a.initial_rotation == pytest.approx(0.3 * (a.grasp_id % 2))  # the grasp's alignment angle
             assert r.hand_side in ("right", "left")
