@@ -214,10 +214,9 @@ def test_label_mode_changes_only_label_and_any_worker_count_gives_the_same_bytes
     for x, y in zip(ra, rb):
         assert x["extra"].get("distractor_containers") == y["extra"].get("distractor_containers")
         assert x["extra"].get("second_hand") == y["extra"].get("second_hand")
-        # 1 vs 2 workers, either mode. Not rgb: photo-lit frames' environment is cached per photo name from the
-        # first frame's cloth-painted photo (chocaff.scene.environment.EnvironmentCache), so it depends on the
-        # frame order in a worker (a bug outside this change, reported to the lead)
-        for kind in ("mask", "affordance", "depth", "amodal"):
+        # 1 vs 2 workers, either mode: the same bytes (rgb included: photo-lit frames take their light from the
+        # bare photo, not from the frame's cloth-painted one, so a worker's frame order cannot change it)
+        for kind in ("rgb", "mask", "affordance", "depth", "amodal"):
             assert x["sha256"][kind] == y["sha256"][kind], (x["index"], kind)
         la, lb = _png(aff, x["files"]["label"]), _png(bg, y["files"]["label"])
         mask = _png(aff, x["files"]["mask"])

@@ -224,7 +224,7 @@ def test_default_run_from_the_cli_reduced(tmp_path, monkeypatch):
         assert theirs[r.index].split == r.split
         ours, back = ds.read(r, "label"), aff.read(theirs[r.index], "label")
         diff = ours != back
-        if not r.extra.get("distractors"):
+        if not (r.extra.get("distractors") or r.extra.get("distractor_containers")):
             assert not diff.any(), r.index
             exact += 1
         else:  # a CHOC root cannot carry distractors: where one hides the object, --choc labels the object

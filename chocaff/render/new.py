@@ -337,7 +337,8 @@ class NewFrameJob:
                      for m in self._scene_meshes(a, lm, grasp, hand_mesh, views, clutter, skin)]
             footprint = _footprint_uv(geom, views["cam_object"], cfg.intrinsics) if grasp is None else None
             frame = FrameScene(items, views["instance"], views["depth"], glass, footprint)
-            rgb, look = self._look.frame_rgb(rng, self._rgb, frame, self._frame_photo(bg, cloth), bg, cfg.randomise)
+            rgb, look = self._look.frame_rgb(rng, self._rgb, frame, self._frame_photo(bg, cloth), bg, cfg.randomise,
+                                             light_photo=self._photo(bg.name))
             if cfg.renderer != "raster":
                 look["renderer"] = {"backend": "raster"}
         if skin_draw is not None:

@@ -113,8 +113,13 @@ class LookState:
         return self._scenes[bg.name]
 
     def frame_rgb(self, rng: np.random.Generator, renderer, scene: FrameScene, photo: np.ndarray, bg,
-                  randomise: bool) -> tuple[np.ndarray, dict]:
-        """(H, W, 3) uint8 RGB of the frame and the record of its draws and measures."""
+                  randomise: bool, light_photo: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+        """(H, W, 3) uint8 RGB of the frame and the record of its draws and measures.
+
+        `light_photo`: the photo that lights a photo-lit frame (default `photo`). The frame's own photo may carry
+        a per-frame tablecloth; the light comes from the bare photo, because the environment cache keeps one
+        light per photo name: lighting from a painted photo would make a frame's RGB depend on which frame its
+        worker happened to render first."""
         from chocaff.scene.composite import (alpha_composite, apply_randomisation, contact_shadow,
                                              draw_randomisation, glass_refraction, shadow_catcher)
         from chocaff.scene import camera_effects as fx
@@ -129,9 +134,10 @@ class LookState:
         else:
             from chocaff.scene.environment import draw_lighting
 
-            frame_light = draw_lighting(rng, background_name=bg.name, photo=photo, pitch_deg=bg.camera_pitch_deg,
+            lit_by = photo if light_photo is None else light_photo
+            frame_light = draw_lighting(rng, background_name=bg.name, photo=lit_by, pitch_deg=bg.camera_pitch_deg,
                                         scene=self._scene_tag(bg), cache=self.environments)
-            lighting = self.environments.ibl(frame_light, photo)
+            lighting = self.environments.ibl(frame_light, lit_by)
             if not look.shadows:
                 from dataclasses import replace
 
