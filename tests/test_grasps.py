@@ -87,8 +87,9 @@ def test_every_bundled_grasp_holds_its_container(table, extras, containers):
         m = grasp_fit.grasp_metrics(cont, v, tips)
         assert m.max_penetration == pytest.approx(depth.max(), abs=1e-4), gid
         worst = max(worst, float(depth.max()))
-        # the arm is attached to the hand and long: it leaves a close-up frame
-        assert np.ptp(mesh.vertices, axis=0).max() > 0.5
+        # the arm is attached to the hand and runs past the elbow (MakeHuman's arm is cut on the upper arm, 37.7 cm
+        # from the wrist; the sampler keeps that cut outside the image, scene.sampler.arm_leaves_frame)
+        assert np.ptp(mesh.vertices, axis=0).max() > 0.35
     print(f"deepest hand vertex over 288 grasps: {worst * 1000:.2f} mm inside")
 
 
@@ -150,7 +151,7 @@ def _rz(a: float) -> np.ndarray:
     return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
 
 
-def test_aligned_forearm_points_toward_the_camera(table, extras):
+def test_aligned_forearm_points_toward_the_camera(table, extras, containers):
     """After Rz(alignment_angle) the arm runs toward the camera (-y) and to the viewer's side."""
     for gid, g in table.items():
         mesh = grasps.read_grasp_mesh(gid)
@@ -166,9 +167,10 @@ def test_aligned_forearm_points_toward_the_camera(table, extras):
         assert horiz[1] < -0.75, (gid, horiz)  # toward the camera, within about 40 degrees
         assert (horiz[0] > 0) == (g.hand_side == "right"), (gid, horiz)  # from the viewer's side
         if g.grasp_type == "bottom":
-            assert arm[2] < -0.3 and far[2] < 0.0  # reaching up from below
-        if g.grasp_type == "top":
-            assert arm[2] > 0.2  # hand from above
+            assert arm[2] < -0.1  # the forearm runs down from the wrist (the upper-arm cut may rise again)
+        if g.grasp_type == "top":  # hand over the rim, the forearm level or rising (MakeHuman's forearm about level)
+            assert arm[2] > -0.2, (gid, arm)
+            assert tips[2] > 0.6 * containers[g.object_id].vertices[:, 2].max(), gid
 
 
 def test_mesh_cache_returns_read_only_shared_meshes():

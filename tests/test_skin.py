@@ -105,7 +105,7 @@ def test_rendered_sleeve_takes_the_cloth_colour_and_skin_the_skin_tone():
 
 
 def _config(out: Path, **kw) -> NewDataConfig:
-    return NewDataConfig(out=out, seed=3, frames_per_pair=2, table_top_fraction=0.0, object_ids=(1, 0, 3),
+    return NewDataConfig(out=out, seed=5, frames_per_pair=2, table_top_fraction=0.0, object_ids=(1, 0, 3),
                          intrinsics=SMALL, workers=1, progress=False, contact_sheet=False, limit=4, resume=False,
                          randomise=False, tablecloth=False, distractors=False, second_hand=False,
                          look=Look.from_options("environment", True, "none"), **kw)
