@@ -38,7 +38,7 @@ def _run(out: Path, **kw):
 
     names = tuple(b.name for b in read_backgrounds(ROOMS, size=(K.width, K.height)) if b.surface == "virtual")[:2]
     cfg = NewDataConfig(out=out, backgrounds=ROOMS, background_names=names, object_ids=OBJECTS, frames_per_pair=1,
-                        intrinsics=K, progress=False, contact_sheet=False, protocol="choc_aff", seed=8,
+                        intrinsics=K, progress=False, contact_sheet=False, protocol="choc_aff", seed=9,
                         table_top_fraction=0.5, **kw)
     run = run_new_full(cfg)
     assert not run.result.failures
@@ -246,3 +246,16 @@ def test_resting_frame_lays_the_long_axis_flat_on_the_plane():
         ext = np.ptp(v, axis=0)
         assert ext[0] == pytest.approx(0.38, abs=2e-3) and ext[2] == pytest.approx(0.08, abs=2e-3)  # lying flat
         assert abs(np.linalg.det(m[:3, :3]) - 1) < 1e-9
+
+
+def test_second_arm_lies_across_the_view():
+    """The second arm lies within 40 degrees of the camera's right axis (either way), never along the line of
+    sight, where foreshortening stands it up like a stump."""
+    from chocaff.scene.distractors import SECOND_HAND_MAX_TURN_DEG, across_view
+
+    for y in np.linspace(-180.0, 179.99, 721):
+        turn = across_view(float(y))
+        off = abs(((turn + 90.0) % 180.0) - 90.0)  # angle between the arm's axis and the right axis
+        assert off <= SECOND_HAND_MAX_TURN_DEG + 1e-9, (y, turn)
+    both = {round(across_view(float(y))) // 90 for y in np.linspace(-180.0, 179.99, 721)}
+    assert len(both) >= 2  # both ways along the axis occur

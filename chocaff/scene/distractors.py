@@ -404,6 +404,17 @@ def resting_frame(vertices: np.ndarray, roll_deg: float) -> np.ndarray:
     return m
 
 
+#: The resting second arm lies within this turn of the camera's right axis (either way along it).
+SECOND_HAND_MAX_TURN_DEG = 40.0
+
+
+def across_view(yaw_deg: float) -> float:
+    """Map a uniform yaw in [-180, 180) onto [-40, 40) or [140, 220) degrees: the arm lies across the view. Why:
+    an arm lying along the line of sight is foreshortened into an upright stump that reads as a standing object."""
+    t = (float(yaw_deg) % 180.0) / 90.0 - 1.0
+    return SECOND_HAND_MAX_TURN_DEG * t + (180.0 if yaw_deg < 0 else 0.0)
+
+
 def world_from_second_hand(d: SecondHandDraw, vertices: np.ndarray, camera_height_m: float,
                            pitch_deg: float) -> np.ndarray:
     """4x4 CHOC-world pose of the resting second arm's mesh (the grasp mesh as read, in its own coordinates)."""
@@ -448,7 +459,8 @@ def place_clutter(rng: np.random.Generator, keep_out_world: np.ndarray, k: Intri
         vertices, samples = hand_shape(gid)
         rest = resting_frame(vertices, roll)
         sh = Shape.of(np.asarray(samples, dtype=np.float64) @ rest[:3, :3].T + rest[:3, 3])
-        hand = placer.place(rng, sh.samples, sh.centre, sh.radius, lambda r, f, y: SecondHandDraw(gid, roll, r, f, y))
+        hand = placer.place(rng, sh.samples, sh.centre, sh.radius,
+                            lambda r, f, y: SecondHandDraw(gid, roll, r, f, across_view(y)))
     return Clutter(ev, tuple(cont), hand)
 
 
