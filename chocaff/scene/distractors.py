@@ -291,6 +291,11 @@ class _Placer:
             pose = world_from_distractor(d, h, self.pitch)
             centre = pose[:3, :3] @ centre0 + pose[:3, 3]
             world = None
+            if self.far_m is not None and centre @ fwd + radius > self.far_m - 0.02:
+                # all of it on the cloth: a long item (the second arm) over the far edge floats in the room view
+                world = samples @ pose[:3, :3].T + pose[:3, 3]
+                if float((world @ fwd).max()) > self.far_m - 0.02:
+                    continue
             if self.tree is not None and self.tree.query(centre)[0] < radius + MIN_GAP_M:
                 world = samples @ pose[:3, :3].T + pose[:3, 3]
                 if self.tree.query(world, k=1, distance_upper_bound=MIN_GAP_M)[0].min() < MIN_GAP_M:
