@@ -11,13 +11,15 @@ and once with `--limit 2N`; the difference of the two wall times over N is the c
 start-up, imports and GL context (the rows alternate before/after so that drift of this shared machine hits both).
 `--full` also times the whole default run (every frame of `manifests/default.toml`) of the after side: the README
 promises it under 5 minutes on 2 cores.
-Prints seconds per frame, the after/before rate, CPU load before and after.
+Prints wall and CPU seconds per frame (CPU: the render process and its workers, from getrusage), the after/before
+rate by each, and the machine load before and after.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -28,18 +30,24 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _render(src: Path, out: Path, workers: int, limit: int | None) -> float:
+def _cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _render(src: Path, out: Path, workers: int, limit: int | None) -> tuple[float, float]:
+    """(wall seconds, CPU seconds of the render and its workers)."""
     shutil.rmtree(out, ignore_errors=True)
     cmd = [sys.executable, "-m", "chocaff", "render", "--out", str(out), "--workers", str(workers), "--no-progress"]
     if limit is not None:
         cmd += ["--limit", str(limit)]
     env = {**os.environ, "PYTHONPATH": str(src)}
-    t = time.perf_counter()
+    t, c = time.perf_counter(), _cpu()
     res = subprocess.run(cmd, cwd=src, env=env, capture_output=True, text=True)
-    dt = time.perf_counter() - t
+    dt, dc = time.perf_counter() - t, _cpu() - c
     if res.returncode != 0:
         raise SystemExit(f"{src}: chocaff render failed ({res.returncode}):\n{res.stdout[-2000:]}{res.stderr[-2000:]}")
-    return dt
+    return dt, dc
 
 
 def main() -> None:
@@ -55,18 +63,21 @@ def main() -> None:
                    capture_output=True)
     try:
         print(f"load before: {os.getloadavg()}  (machine: {os.cpu_count()} cores)", flush=True)
-        times: dict[str, dict[int, float]] = {"before": {}, "after": {}}
+        times: dict[str, dict[int, tuple[float, float]]] = {"before": {}, "after": {}}
         n = args.frames
         for limit in (n, 2 * n):
             for side, src in (("before", before), ("after", ROOT)):
                 times[side][limit] = _render(src, work / f"{side}-{limit}", args.workers, limit)
-                print(f"{side:<7} --limit {limit:<4} {times[side][limit]:7.1f} s", flush=True)
-        per = {side: (t[2 * n] - t[n]) / n for side, t in times.items()}
+                wall, cpu = times[side][limit]
+                print(f"{side:<7} --limit {limit:<4} {wall:7.1f} s wall {cpu:7.1f} s CPU", flush=True)
+        per = {side: [(t[2 * n][i] - t[n][i]) / n for i in (0, 1)] for side, t in times.items()}
         for side in ("before", "after"):
-            print(f"{side:<7} {per[side] * 1000:8.1f} ms/frame ({args.workers} worker(s))")
-        print(f"after/before rate: {per['before'] / per['after']:.2f}x")
+            print(f"{side:<7} {per[side][0] * 1000:8.1f} ms/frame wall, {per[side][1] * 1000:8.1f} ms/frame CPU "
+                  f"({args.workers} worker(s))")
+        print(f"after/before rate: {per['before'][0] / per['after'][0]:.2f}x by wall time, "
+              f"{per['before'][1] / per['after'][1]:.2f}x by CPU time (the steadier figure on a shared machine)")
         if args.full:
-            wall = _render(ROOT, work / "full", os.cpu_count() or 1, None)
+            wall, _ = _render(ROOT, work / "full", os.cpu_count() or 1, None)
             frames = sum(1 for _ in (work / "full").glob("*/rgb/*.png"))
             print(f"whole default run (after): {frames} frames in {wall:.0f} s ({wall / 60:.1f} min) on "
                   f"{os.cpu_count()} workers")
