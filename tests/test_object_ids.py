@@ -140,7 +140,7 @@ def test_render_numbers_held_containers_without_ids(tmp_path, label):
     cfg = NewDataConfig(out=tmp_path / "out", objects=objs, protocol=str(tmp_path / "mine.toml"), frames_per_pair=2,
                         table_top_fraction=0.0, background_names=("000003.png",), object_ids=(1001,), workers=1,
                         intrinsics=CHOC_INTRINSICS.with_size(*SIZE), randomise=False, progress=False,
-                        contact_sheet=False, limit=2)
+                        contact_sheet=False, limit=2, distractors=False, second_hand=False)  # the oracle: object + arm
     run = run_new_full(cfg)
     assert run.inputs.assigned_ids == {"cup.usdc": 1001}
     assert any("cup.usdc records no object id: rendered as object 1001" in n for n in run.inputs.notes)

@@ -113,7 +113,7 @@ def generated(tmp_path_factory):
     cfg = NewDataConfig(out=out, seed=11, frames_per_pair=FRAMES_PER_PAIR, table_top_fraction=0.15,
                         intrinsics=CHOC_INTRINSICS.with_size(*SIZE), max_clip=0.35, randomise=False,
                         object_ids=OBJECTS, background_names=BACKGROUNDS, workers=2, progress=False,
-                        contact_sheet=False)
+                        contact_sheet=False, distractors=False, second_hand=False)  # the oracle draws object + arm
     run = run_new_full(cfg)
     assert not run.result.failures
     return out, open_dataset(out)
