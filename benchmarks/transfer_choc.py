@@ -27,13 +27,13 @@ INDEX = ("b_000001_001000", "000251")
 WINDOW = 240
 
 
-def _scores(pred: np.ndarray, truth: np.ndarray) -> tuple[float, float, float]:
-    tp = float((pred & truth).sum())
-    union = float((pred | truth).sum())
-    return (tp / union if union else 1.0, tp / pred.sum() if pred.sum() else 0.0, tp / truth.sum() if truth.sum() else 1.0)
+def _pct(v: float) -> float:
+    """A thesis-metric percentage; an undefined one (NaN: nothing predicted or nothing there) prints as 0."""
+    return 0.0 if np.isnan(v) else v
 
 
 def main() -> None:
+    from chocaff.acanet.metrics import ConfusionMatrix
     from chocaff.acanet.predict import overlay, predict_image, read_model
     from chocaff.core.classes import MASK_HAND
     from chocaff.core.images import read_image, write_png
@@ -58,10 +58,12 @@ def main() -> None:
     tiles = [crop, overlay(crop, truth)]
     for run in args.runs:
         labels = predict_image(read_model(run, "best", "cpu"), crop)
-        o = _scores((labels == 1) | (labels == 2), truth_obj)
-        a = _scores(labels == 3, truth_arm)
-        print(f"{str(run)[-28:]:<28} {100 * o[0]:9.1f}% {100 * o[1]:5.1f}% {100 * o[2]:5.1f}% {100 * a[0]:7.1f}% "
-              f"{100 * a[1]:5.1f}% {100 * a[2]:5.1f}%")
+        cm = ConfusionMatrix(3)  # the thesis metrics on 0 background, 1 object (graspable or contain), 2 arm
+        cm.update(np.where(labels == 3, 2, (labels == 1) | (labels == 2)).astype(np.int64),
+                  np.where(truth_arm, 2, truth_obj).astype(np.int64))
+        _, o, a = ({k: _pct(r[k]) for k in ("iou", "precision", "recall")} for r in cm.per_class())
+        print(f"{str(run)[-28:]:<28} {o['iou']:9.1f}% {o['precision']:5.1f}% {o['recall']:5.1f}% {a['iou']:7.1f}% "
+              f"{a['precision']:5.1f}% {a['recall']:5.1f}%")
         tiles.append(overlay(crop, labels))
     if args.out is not None:
         write_png(Path(args.out) / "transfer.png", np.concatenate(tiles, axis=1))
