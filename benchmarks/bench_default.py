@@ -9,8 +9,9 @@ its defaults (anatomical arm, 37 backgrounds, tablecloths, distractors, and ever
 default). Both run the same CLI command in a fresh process, full RGB, into fresh folders: once with `--limit N`
 and once with `--limit 2N`; the difference of the two wall times over N is the cost per frame without process
 start-up, imports and GL context (the rows alternate before/after so that drift of this shared machine hits both).
-`--full` also times the whole default run (every frame of `manifests/default.toml`) of the after side: the README
-promises it under 5 minutes on 2 cores.
+`--full` also times the whole default run of each side (every frame of its `manifests/default.toml`, all cores,
+start-up and caches included: the job a user runs), with the CPU seconds per frame of each; the README promises the
+after side under 5 minutes on 2 cores.
 Prints wall and CPU seconds per frame (CPU: the render process and its workers, from getrusage), the after/before
 rate by each, and the machine load before and after.
 """
@@ -55,7 +56,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=16, help="N: each side renders N and 2N frames")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--before", default="1a8f04c", help="git revision of the 'before' tree (chocaff 0.2)")
-    ap.add_argument("--full", action="store_true", help="also time the whole default run of the after side")
+    ap.add_argument("--full", action="store_true", help="also time the whole default run of each side")
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="chocaff-bench-default-"))
     before = work / "before-src"
@@ -76,11 +77,15 @@ def main() -> None:
                   f"({args.workers} worker(s))")
         print(f"after/before rate: {per['before'][0] / per['after'][0]:.2f}x by wall time, "
               f"{per['before'][1] / per['after'][1]:.2f}x by CPU time (the steadier figure on a shared machine)")
-        if args.full:
-            wall, _ = _render(ROOT, work / "full", os.cpu_count() or 1, None)
-            frames = sum(1 for _ in (work / "full").glob("*/rgb/*.png"))
-            print(f"whole default run (after): {frames} frames in {wall:.0f} s ({wall / 60:.1f} min) on "
-                  f"{os.cpu_count()} workers")
+        if args.full:  # the whole default job of each side: its own frame count, all cores
+            full = {}
+            for side, src in (("before", before), ("after", ROOT)):
+                wall, cpu = _render(src, work / f"full-{side}", os.cpu_count() or 1, None)
+                frames = sum(1 for _ in (work / f"full-{side}").glob("*/rgb/*.png"))
+                full[side] = cpu / max(frames, 1)
+                print(f"whole default run ({side}): {frames} frames in {wall:.0f} s wall ({wall / 60:.1f} min), "
+                      f"{cpu:.0f} s CPU = {full[side] * 1000:.1f} ms CPU/frame on {os.cpu_count()} workers", flush=True)
+            print(f"whole default run, after/before rate by CPU per frame: {full['before'] / full['after']:.2f}x")
         print(f"load after: {os.getloadavg()}")
     finally:
         subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(before)], capture_output=True)

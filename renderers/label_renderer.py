@@ -195,7 +195,7 @@ class LabelRenderer:
         except Exception as exc:  # driver errors come in many types
             raise RendererError(f"cannot create an offscreen {self.platform} OpenGL context ({exc.__class__.__name__}: {exc})") from None
         self._ctx = ctx
-        context_opened(self.platform)
+        context_opened(self.platform, self)
 
     def _init_gl(self) -> None:
         from OpenGL import GL

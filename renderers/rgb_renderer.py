@@ -43,6 +43,7 @@ material's seed.
 
 from __future__ import annotations
 
+import functools
 import math
 import zlib
 from dataclasses import dataclass
@@ -125,14 +126,12 @@ def draw_lighting(rng: np.random.Generator) -> Lighting:
     return Lighting(LightSpec(key_dir, colour, key_i), LightSpec(fill_dir, colour, fill_i), ambient, temp)
 
 
-def procedural_texture(pattern: str, seed: int, colors: Sequence[Sequence[float]], size: int = TEXTURE_SIZE) -> np.ndarray:
-    """(size, size, 3) uint8 texture. Patterns: stripes, checker, dots, label (a printed band),
-    anything else: cardboard fibre noise. Colours are 0..1 RGB; the first is the base."""
+@functools.lru_cache(maxsize=256)
+def _texture_layers(pattern: str, seed: int, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The colour-free part of a procedural texture: (size, size) shade (fibre and blotch noise, mean 1) and
+    the colour index of each texel (0 base, 1 second, 2 third colour). Cached (read-only arrays): the two
+    wrap-around Gaussian filters are most of a texture's cost, and frames reuse a few seeds with new colours."""
     rng = np.random.default_rng(int(seed))
-    cols = np.asarray(colors if len(colors) else [[0.62, 0.47, 0.30]], dtype=np.float64).reshape(-1, 3)
-    c0 = cols[0]
-    c1 = cols[1] if len(cols) > 1 else np.clip(c0 * 0.7, 0, 1)
-    c2 = cols[2] if len(cols) > 2 else np.clip(c0 * 1.15, 0, 1)
     yy, xx = np.mgrid[0:size, 0:size] / size
     # base: low-frequency blotches + fibres, the look of corrugated card
     from scipy.ndimage import gaussian_filter  # mode="wrap": the texture tiles without seams
@@ -141,27 +140,38 @@ def procedural_texture(pattern: str, seed: int, colors: Sequence[Sequence[float]
     blotch /= max(blotch.std(), 1e-9)
     fibres = gaussian_filter(rng.normal(0.0, 1.0, (size, size)), sigma=(0.6, 6.0), mode="wrap")
     shade = 1.0 + 0.05 * blotch + 0.08 * fibres / max(fibres.std(), 1e-9)
-    img = np.broadcast_to(c0, (size, size, 3)) * shade[:, :, None]
+    index = np.zeros((size, size), np.uint8)
     p = (pattern or "").lower()
     if p == "stripes":
         period = rng.uniform(0.12, 0.3)
-        mask = ((yy + 0.3 * xx) / period) % 1.0 < 0.5
-        img = np.where(mask[:, :, None], img, c1 * shade[:, :, None])
+        index[((yy + 0.3 * xx) / period) % 1.0 >= 0.5] = 1
     elif p == "checker":
         n = int(rng.integers(3, 7))
-        mask = ((np.floor(xx * n) + np.floor(yy * n)) % 2) == 0
-        img = np.where(mask[:, :, None], img, c1 * shade[:, :, None])
+        index[((np.floor(xx * n) + np.floor(yy * n)) % 2) != 0] = 1
     elif p == "dots":
         n = int(rng.integers(4, 8))
         fx, fy = (xx * n) % 1.0 - 0.5, (yy * n) % 1.0 - 0.5
-        mask = fx * fx + fy * fy < rng.uniform(0.04, 0.1)
-        img = np.where(mask[:, :, None], c1 * shade[:, :, None], img)
+        index[fx * fx + fy * fy < rng.uniform(0.04, 0.1)] = 1
     elif p == "label":
         lo = rng.uniform(0.25, 0.45)
         band = (yy > lo) & (yy < lo + rng.uniform(0.2, 0.35))
-        img = np.where(band[:, :, None], c2 * shade[:, :, None], img)
-        text = band & (((xx * 23.0) % 1.0) < 0.55) & (np.abs(yy - lo - 0.1) < 0.03)
-        img = np.where(text[:, :, None], c1 * shade[:, :, None], img)
+        index[band] = 2
+        index[band & (((xx * 23.0) % 1.0) < 0.55) & (np.abs(yy - lo - 0.1) < 0.03)] = 1
+    shade.setflags(write=False)
+    index.setflags(write=False)
+    return shade, index
+
+
+def procedural_texture(pattern: str, seed: int, colors: Sequence[Sequence[float]], size: int = TEXTURE_SIZE) -> np.ndarray:
+    """(size, size, 3) uint8 texture. Patterns: stripes, checker, dots, label (a printed band),
+    anything else: cardboard fibre noise. Colours are 0..1 RGB; the first is the base (the second defaults to
+    a darker, the third to a lighter base)."""
+    cols = np.asarray(colors if len(colors) else [[0.62, 0.47, 0.30]], dtype=np.float64).reshape(-1, 3)
+    c0 = cols[0]
+    c1 = cols[1] if len(cols) > 1 else np.clip(c0 * 0.7, 0, 1)
+    c2 = cols[2] if len(cols) > 2 else np.clip(c0 * 1.15, 0, 1)
+    shade, index = _texture_layers(str(pattern or ""), int(seed), int(size))
+    img = np.stack([c0, c1, c2])[index] * shade[:, :, None]
     return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
 
 
@@ -423,7 +433,7 @@ class RgbRenderer:
             self._renderer = pyrender.OffscreenRenderer(intrinsics.width, intrinsics.height)
         except Exception as exc:
             raise RendererError(f"cannot create an offscreen {self.platform} renderer ({exc.__class__.__name__}: {exc})") from None
-        context_opened(self.platform)
+        context_opened(self.platform, self)
         _single_sample_offscreen(self._renderer._renderer)
         from renderers import ibl_gl
 

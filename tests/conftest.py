@@ -67,3 +67,30 @@ def pytest_configure(config) -> None:
         import torchvision  # noqa: F401
     except ImportError:
         pass  # the [train] extra is missing: its tests skip (and fail under CI=true)
+
+
+_SESSION: dict[str, int] = {}
+
+
+def pytest_sessionfinish(session, exitstatus) -> None:
+    _SESSION["status"] = int(exitstatus)
+
+
+@pytest.hookimpl(trylast=True)
+def pytest_unconfigure(config) -> None:
+    """End the test process without the C-level teardown: Python's exit handlers run (pytest's temp-dir
+    cleanup; `renderers.platform.close_all`, which closes every renderer still open), then os._exit.
+
+    The same two LLVMs as above: once both are loaded, each one's static destructors run at process exit,
+    and CI saw a run whose every test had passed end with exit status 139 (a crash after the summary; not
+    reproduced on the development machine). Only this process holds both (see pytest_configure); chocaff's
+    own commands exit normally, and a subprocess test checks that one leaving its renderers open exits 0."""
+    if "status" not in _SESSION or os.environ.get("CHOCAFF_TESTS_FULL_EXIT"):
+        return
+    import atexit
+    import sys
+
+    atexit._run_exitfuncs()
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(_SESSION["status"])

@@ -271,3 +271,56 @@ def test_a_closed_renderer_collected_later_leaves_the_next_ones_shadows_alone():
         assert np.array_equal(new.render(items, sun), first)
     finally:
         new.close()
+
+
+_EXIT_SCRIPT = r"""
+import atexit, json, sys
+
+
+def report():
+    from renderers import platform
+    print("at exit:", json.dumps(platform._LIVE), len(platform._OWNERS), flush=True)
+
+
+# registered before renderers.platform is imported, so it runs after that module's exit handler (LIFO)
+atexit.register(report)
+from renderers import platform
+platform.select(sys.argv[1])
+import numpy as np, trimesh
+from chocaff.core.camera import Intrinsics
+from renderers.label_renderer import RenderItem, process_renderer
+from renderers.rgb_renderer import RgbItem, RgbRenderer, draw_lighting
+
+K = Intrinsics(fx=300.0, fy=300.0, cx=80.0, cy=60.0, width=160, height=120)
+box = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
+pose = np.eye(4); pose[2, 3] = -0.5
+labels = process_renderer(K)            # kept for the life of the process, as a render worker does
+rgb = RgbRenderer(K)
+assert (labels.render([RenderItem("b", box, pose, class_id=1)]).labels == 1).sum() > 100
+rgb.render([RgbItem("b", box, pose, {"kind": "ceramic"})], draw_lighting(np.random.default_rng(0)))
+spare = RgbRenderer(K); spare.close(); del spare   # one closed early: its context object is collected now
+print("rendered", flush=True)
+"""
+
+
+@pytest.mark.parametrize("platform", ["egl", "osmesa"])
+def test_a_process_that_leaves_its_renderers_open_exits_cleanly(platform, tmp_path):
+    """The render workers and the test process keep their renderers to the end: at interpreter exit every
+    one still open is closed (the display terminated with the last) before Python tears its modules down,
+    and the process exits 0 (CI once saw 139, a crash in the driver after every test had passed)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from renderers.platform import available
+
+    if not available(platform):
+        pytest.skip(f"{platform} is not installed")
+    script = tmp_path / "leave_open.py"
+    script.write_text(_EXIT_SCRIPT)
+    root = Path(__file__).resolve().parents[1]
+    res = subprocess.run([sys.executable, "-X", "faulthandler", str(script), platform], capture_output=True,
+                         text=True, timeout=300, cwd=root)
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert "rendered" in res.stdout
+    assert 'at exit: {"egl": 0, "osmesa": 0} 0' in res.stdout, res.stdout + res.stderr

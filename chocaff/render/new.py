@@ -153,8 +153,8 @@ def nocs_u8(nocs: np.ndarray, covered: np.ndarray) -> np.ndarray:
     The CHOC toolkit decodes value / 255 - 0.5 (times the space diagonal), so rounding keeps the error
     within half a step (diagonal / 510, under 0.6 mm for a 30 cm object).
     """
-    out = np.rint(np.clip(nocs.astype(np.float64), 0.0, 1.0) * 255.0).astype(np.uint8)
-    out[~covered] = 0
+    out = np.zeros(nocs.shape, np.uint8)
+    out[covered] = np.rint(np.clip(nocs[covered].astype(np.float64), 0.0, 1.0) * 255.0).astype(np.uint8)
     return out
 
 

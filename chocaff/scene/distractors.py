@@ -36,6 +36,10 @@ from chocaff.core.camera import Intrinsics
 
 #: Texture patterns a tablecloth may have (renderers.rgb_renderer.procedural_texture).
 CLOTH_PATTERNS = ("checker", "stripes", "dots", "plain", "label")
+#: Distinct noise fields (and stripe periods, checker and dot counts) a cloth texture is made from, tablecloth
+#: and sleeve alike: its texture seed is the drawn seed mod this, so frames reuse a few cached texture layers
+#: while colours, tile size, turn and offset stay per frame (as the skin's DETAIL_VARIANTS do for its pores).
+CLOTH_VARIANTS = 16
 #: Fabric colours (sRGB 0..1): white linen, reds, blues, greens, yellows, greys, wood-like browns.
 CLOTH_COLOURS = ((0.93, 0.92, 0.88), (0.78, 0.12, 0.12), (0.15, 0.3, 0.65), (0.2, 0.5, 0.3), (0.9, 0.75, 0.2),
                  (0.45, 0.45, 0.47), (0.55, 0.36, 0.2), (0.85, 0.55, 0.6), (0.1, 0.1, 0.12), (0.35, 0.6, 0.75))
@@ -118,12 +122,11 @@ def _plane_map(k: Intrinsics, camera_height_m: float, pitch_deg: float):
     return (*arrays, hits)
 
 
-@functools.lru_cache(maxsize=16)
 def _cloth_texture(pattern: str, seed: int, colours: tuple, size: int = 256) -> tuple[np.ndarray, np.ndarray]:
     """The cloth texture (float 0..1) and a blurred copy (a cheap mip level for far texels), both tiling."""
     from renderers.rgb_renderer import procedural_texture
 
-    tex = procedural_texture("cardboard" if pattern == "plain" else pattern, seed, colours, size=size)
+    tex = procedural_texture("cardboard" if pattern == "plain" else pattern, seed % CLOTH_VARIANTS, colours, size=size)
     tex = tex.astype(np.float32) / 255.0
     pad = 16
     blurred = cv2.GaussianBlur(np.pad(tex, ((pad, pad), (pad, pad), (0, 0)), mode="wrap"), (0, 0), 3.0)
@@ -138,11 +141,11 @@ def paint_tablecloth(photo: np.ndarray, draw: TableclothDraw, k: Intrinsics, cam
     px_m = dist / k.fy  # metres per pixel on a surface facing the camera, at that distance
     edge = np.minimum(draw.half_width_m - np.abs(x), draw.far_m - y) / np.maximum(px_m, 1e-6)
     cover = np.where(hits, np.clip(edge + 0.5, 0.0, 1.0), 0.0).astype(np.float32)
-    rows = np.nonzero(cover.any(axis=1))[0]
+    rows, cols = np.nonzero(cover.any(axis=1))[0], np.nonzero(cover.any(axis=0))[0]
     if len(rows) == 0:
         return photo
-    r0 = int(rows[0])
-    x, y, px_m, cover = x[r0:], y[r0:], px_m[r0:], cover[r0:]
+    win = (slice(int(rows[0]), int(rows[-1]) + 1), slice(int(cols[0]), int(cols[-1]) + 1))  # the cloth's box
+    x, y, px_m, cover = x[win], y[win], px_m[win], cover[win]
     tex, soft = _cloth_texture(draw.pattern, draw.seed, draw.colours)
     size = tex.shape[0]
     a = math.radians(draw.angle_deg)
@@ -157,11 +160,11 @@ def paint_tablecloth(photo: np.ndarray, draw: TableclothDraw, k: Intrinsics, cam
     cloth = sharp + (blur - sharp) * w
     ref = float(np.clip(np.mean(photo) / 255.0 / 0.45, 0.55, 1.3))  # the room's exposure
     light = draw.shade * ref * (1.0 - 0.15 * np.clip(y / max(draw.far_m, 1e-6), 0.0, 1.0))
-    out = photo.astype(np.float32)
-    part = out[r0:]
-    c = cover[..., None]
-    part += (np.clip(cloth * light[..., None], 0.0, 1.0) * 255.0 - part) * c
-    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+    part = photo[win].astype(np.float32)
+    part += (np.clip(cloth * light[..., None], 0.0, 1.0) * 255.0 - part) * cover[..., None]
+    out = photo.copy()
+    out[win] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+    return out
 
 
 # ------------------------------------------------------------------------------------- distractors

@@ -267,6 +267,7 @@ class ArmLook:
 
 def arm_look(geom: ArmGeometry, draw: SkinDraw) -> ArmLook:
     """The arm's appearance for this frame (pure); no sleeve where the wrist distance is unknown."""
+    from chocaff.scene.distractors import CLOTH_VARIANTS
     from renderers.rgb_renderer import procedural_texture
 
     f = geom.faces
@@ -295,10 +296,11 @@ def arm_look(geom: ArmGeometry, draw: SkinDraw) -> ArmLook:
         corner[cloth] = folds[cloth][:, :, None] * np.ones(3, np.float32)
         uv[cloth] = geom.unit_uv[cloth] / s.tile_m
         pattern = "cardboard" if s.pattern == "plain" else s.pattern
-        textures.append(procedural_texture(pattern, s.seed, s.colours, size=CLOTH_SIZE))
+        variant = s.seed % CLOTH_VARIANTS
+        textures.append(procedural_texture(pattern, variant, s.colours, size=CLOTH_SIZE))
         rough.append(CLOTH_ROUGHNESS)
         if s.cuff_m > 0:  # a ribbed band
-            textures.append(procedural_texture("stripes", s.seed + 1,
+            textures.append(procedural_texture("stripes", CLOTH_VARIANTS + variant,
                                                (s.cuff_colour, tuple(0.8 * c for c in s.cuff_colour)), size=CLOTH_SIZE))
             rough.append(CLOTH_ROUGHNESS)
     return ArmLook(corner, uv, group, tuple(textures), tuple(rough))
