@@ -157,3 +157,19 @@ def test_commands_report_bad_runs_in_one_line(tmp_path: Path) -> None:
     result = CliRunner().invoke(app, ["evaluate", str(tmp_path), "--data", str(tmp_path), "--split", "x"])
     assert result.exit_code != 0
     assert "no best.pt" in str(result.exception)
+
+
+def test_threads_follow_the_flag_then_omp_num_threads_then_the_cores() -> None:
+    """Two trainings on one machine, each started with OMP_NUM_THREADS=1, must not each take every core
+    (torch's pools oversubscribed that way ran 10x slower here)."""
+    import os
+
+    from chocaff.acanet.trainer import thread_count
+
+    cores = max(1, min(os.cpu_count() or 1, 8))
+    assert thread_count(3, {"OMP_NUM_THREADS": "1"}) == 3
+    assert thread_count(0, {"OMP_NUM_THREADS": "1"}) == 1
+    assert thread_count(0, {"OMP_NUM_THREADS": "5"}) == 5
+    assert thread_count(0, {}) == cores
+    assert thread_count(0, {"OMP_NUM_THREADS": "lots"}) == cores
+    assert thread_count(0, {"OMP_NUM_THREADS": "0"}) == cores

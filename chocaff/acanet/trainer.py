@@ -63,7 +63,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "auto"
     workers: int = 2
-    threads: int = 0  # torch intra-op threads; 0 = min(cores, 8)
+    threads: int = 0  # torch intra-op threads; 0 = $OMP_NUM_THREADS, else min(cores, 8)
     max_steps: int = 0  # 0 = no limit; else stop after this many optimiser steps in total
     progress: bool = True
 
@@ -119,9 +119,19 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def thread_count(threads: int, environ=os.environ) -> int:
+    """Torch intra-op threads: `threads` if > 0, else $OMP_NUM_THREADS when it is a positive integer (so two
+    runs sharing a machine, each told OMP_NUM_THREADS=1, do not each take every core), else min(cores, 8)."""
+    if threads > 0:
+        return threads
+    env = str(environ.get("OMP_NUM_THREADS", "")).strip()
+    if env.isdigit() and int(env) > 0:
+        return int(env)
+    return max(1, min(os.cpu_count() or 1, 8))
+
+
 def set_threads(threads: int) -> None:
-    n = threads if threads > 0 else min(os.cpu_count() or 1, 8)
-    torch.set_num_threads(max(1, n))
+    torch.set_num_threads(thread_count(threads))
 
 
 def _worker_init(_: int) -> None:

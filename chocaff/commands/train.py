@@ -18,7 +18,7 @@ def register(app: typer.Typer) -> None:
         batch_size: int = typer.Option(2, "--batch-size"),
         lr: float = typer.Option(0.001, "--lr", help="Initial SGD learning rate (halved on validation-mIoU plateaus)."),
         workers: int = typer.Option(2, "--workers", help="DataLoader worker processes (0: load in the main process)."),
-        threads: int = typer.Option(0, "--threads", help="Torch CPU threads (0: min(cores, 8))."),
+        threads: int = typer.Option(0, "--threads", help="Torch CPU threads (0: $OMP_NUM_THREADS if set, else min(cores, 8))."),
         model: str = typer.Option("acanet", "--model", help="acanet | rn18u"),
         pretrained: bool = typer.Option(False, "--pretrained", help="ImageNet encoder weights if in the local torch cache."),
         resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from last.pt."),
