@@ -122,12 +122,19 @@ def _plane_map(k: Intrinsics, camera_height_m: float, pitch_deg: float):
     return (*arrays, hits)
 
 
-def _cloth_texture(pattern: str, seed: int, colours: tuple, size: int = 256) -> tuple[np.ndarray, np.ndarray]:
-    """The cloth texture (float 0..1) and a blurred copy (a cheap mip level for far texels), both tiling."""
+def cloth_texture(pattern: str, seed: int, colours, size: int, band: int = 0) -> np.ndarray:
+    """(size, size, 3) uint8 cloth of a drawn pattern and seed, tablecloth and sleeve alike: "plain" is the fibre
+    noise, the weave is variant seed mod CLOTH_VARIANTS; `band` > 0 picks another set of variants for a second
+    texture of the same draw (a sleeve's cuff)."""
     from renderers.rgb_renderer import procedural_texture
 
-    tex = procedural_texture("cardboard" if pattern == "plain" else pattern, seed % CLOTH_VARIANTS, colours, size=size)
-    tex = tex.astype(np.float32) / 255.0
+    variant = seed % CLOTH_VARIANTS + band * CLOTH_VARIANTS
+    return procedural_texture("cardboard" if pattern == "plain" else pattern, variant, colours, size=size)
+
+
+def _cloth_texture(pattern: str, seed: int, colours: tuple, size: int = 256) -> tuple[np.ndarray, np.ndarray]:
+    """The cloth texture (float 0..1) and a blurred copy (a cheap mip level for far texels), both tiling."""
+    tex = cloth_texture(pattern, seed, colours, size).astype(np.float32) / 255.0
     pad = 16
     blurred = cv2.GaussianBlur(np.pad(tex, ((pad, pad), (pad, pad), (0, 0)), mode="wrap"), (0, 0), 3.0)
     return tex, np.ascontiguousarray(blurred[pad:-pad, pad:-pad])

@@ -267,8 +267,7 @@ class ArmLook:
 
 def arm_look(geom: ArmGeometry, draw: SkinDraw) -> ArmLook:
     """The arm's appearance for this frame (pure); no sleeve where the wrist distance is unknown."""
-    from chocaff.scene.distractors import CLOTH_VARIANTS
-    from renderers.rgb_renderer import procedural_texture
+    from chocaff.scene.distractors import cloth_texture
 
     f = geom.faces
     rng = np.random.default_rng(draw.seed)
@@ -295,13 +294,11 @@ def arm_look(geom: ArmGeometry, draw: SkinDraw) -> ArmLook:
         cloth = group > 0
         corner[cloth] = folds[cloth][:, :, None] * np.ones(3, np.float32)
         uv[cloth] = geom.unit_uv[cloth] / s.tile_m
-        pattern = "cardboard" if s.pattern == "plain" else s.pattern
-        variant = s.seed % CLOTH_VARIANTS
-        textures.append(procedural_texture(pattern, variant, s.colours, size=CLOTH_SIZE))
+        textures.append(cloth_texture(s.pattern, s.seed, s.colours, CLOTH_SIZE))
         rough.append(CLOTH_ROUGHNESS)
         if s.cuff_m > 0:  # a ribbed band
-            textures.append(procedural_texture("stripes", CLOTH_VARIANTS + variant,
-                                               (s.cuff_colour, tuple(0.8 * c for c in s.cuff_colour)), size=CLOTH_SIZE))
+            textures.append(cloth_texture("stripes", s.seed, (s.cuff_colour, tuple(0.8 * c for c in s.cuff_colour)),
+                                          CLOTH_SIZE, band=1))
             rough.append(CLOTH_ROUGHNESS)
     return ArmLook(corner, uv, group, tuple(textures), tuple(rough))
 
