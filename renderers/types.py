@@ -6,6 +6,7 @@ Any object with these attributes works: chocaff passes its `Intrinsics` and
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -29,3 +30,44 @@ class LabelledGeometry(Protocol):
 
     mesh: trimesh.Trimesh
     labels: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
+class Surface:
+    """A resolved PBR surface (chocaff.scene.materials makes these from a mesh's material): what the raster
+    renderer draws and what the Cycles backend maps to a Principled BSDF. Colours are linear RGB."""
+
+    kind: str = "plastic"  # plastic | ceramic | glass | cardboard | metal | skin | ...
+    base_colour: tuple[float, float, float] = (0.8, 0.8, 0.8)  # white where `texture` gives the colour
+    alpha: float = 1.0
+    roughness: float = 0.5
+    metallic: float = 0.0
+    blend: bool = False  # alpha-blended (glass)
+    smooth: bool = True  # smooth shading (merged vertex normals); flat for boxes and textured faces
+    texture: np.ndarray | None = None  # (H, W, 3) uint8 sRGB base colour on the mesh's UVs (mesh.visual.uv)
+    ior: float = 1.5
+    tint: tuple[float, float, float] = (0.8, 0.8, 0.8)  # the material's own base colour (glass keeps its tint)
+
+
+@dataclass(frozen=True)
+class LightSpec:
+    """A directional light: `direction` is where the light travels (OpenGL camera frame)."""
+
+    direction: tuple[float, float, float]
+    colour: tuple[float, float, float]
+    intensity: float
+
+
+@dataclass(frozen=True)
+class Lighting:
+    """The flat light: key and fill directional lights and an ambient term (x the key's colour)."""
+
+    key: LightSpec
+    fill: LightSpec
+    ambient: float
+    temperature_k: float
+
+    def to_json(self) -> dict:
+        return {"temperature_k": self.temperature_k, "ambient": self.ambient,
+                "key": {"direction": list(self.key.direction), "intensity": self.key.intensity},
+                "fill": {"direction": list(self.fill.direction), "intensity": self.fill.intensity}}

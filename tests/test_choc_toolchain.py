@@ -23,7 +23,9 @@ from chocaff.choc.layout import batch_folder, frame_path, list_indices
 from chocaff.core.assets import cad_labels_dir
 from chocaff.core.camera import CHOC_INTRINSICS
 from chocaff.dataset.reader import open_dataset
-from chocaff.render.new import NewDataConfig, nocs_u8, run_new_full
+from chocaff.render.config import RenderConfig, RunOptions
+from chocaff.render.frame_files import nocs_u8
+from chocaff.render.new import run_new_full
 
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "tests" / "data" / "choc-sample"
@@ -34,10 +36,9 @@ OBJECT_IDS = (0, 1, 29)
 @pytest.fixture(scope="module")
 def root(tmp_path_factory):
     out = tmp_path_factory.mktemp("toolchain") / "out"
-    cfg = NewDataConfig(out=out, seed=3, frames_per_pair=2, table_top_fraction=0.5, object_ids=OBJECT_IDS,
-                        background_names=("000000.png",), workers=1, progress=False, contact_sheet=False,
-                        randomise=False)
-    run = run_new_full(cfg)
+    cfg = RenderConfig(seed=3, frames_per_pair=2, table_top_fraction=0.5, object_ids=OBJECT_IDS,
+                       background_names=("000000.png",), randomise=False)
+    run = run_new_full(cfg, RunOptions(out=out, workers=1, progress=False, contact_sheet=False))
     assert not run.result.failures
     return out, run
 

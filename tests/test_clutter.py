@@ -33,14 +33,17 @@ def _rows(out: Path) -> list[dict]:
 
 
 def _run(out: Path, **kw):
-    from chocaff.render.new import NewDataConfig, run_new_full
+    from chocaff.render.config import RenderConfig, RunOptions
+    from chocaff.render.new import run_new_full
     from chocaff.scene.backgrounds import read_backgrounds
 
     names = tuple(b.name for b in read_backgrounds(ROOMS, size=(K.width, K.height)) if b.surface == "virtual")[:2]
-    cfg = NewDataConfig(out=out, backgrounds=ROOMS, background_names=names, object_ids=OBJECTS, frames_per_pair=1,
-                        intrinsics=K, progress=False, contact_sheet=False, protocol="choc_aff", seed=9,
-                        table_top_fraction=0.5, **kw)
-    run = run_new_full(cfg)
+    run_keys = {"workers", "resume"}
+    cfg = RenderConfig(backgrounds=ROOMS, background_names=names, object_ids=OBJECTS, frames_per_pair=1,
+                       intrinsics=K, protocol="choc_aff", seed=9, table_top_fraction=0.5,
+                       **{k: v for k, v in kw.items() if k not in run_keys})
+    run = run_new_full(cfg, RunOptions(out=out, progress=False, contact_sheet=False,
+                                       **{k: v for k, v in kw.items() if k in run_keys}))
     assert not run.result.failures
     return run
 

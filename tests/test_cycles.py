@@ -1,10 +1,11 @@
-"""`chocaff render --renderer cycles|hybrid`: Blender Cycles draws the RGB, the exact renderer still draws the labels.
+"""`chocaff render --renderer cycles|hybrid`: Blender Cycles draws the RGB of the same frame description, lit by
+the same light; the exact renderer still draws the labels.
 
 Oracles: the exact label renderer (its masks on disk and its instance images), known sRGB values
-(IEC 61966-2-1: linear 0.5 is sRGB 188), the pose sampler's own support-plane height, and the raster
-run's files. The Blender tests need Blender's Python environment (`chocaff setup-cycles`, or
-CHOCAFF_BLENDER_PYTHON); they skip with that reason where it is missing, and fail under CI=true,
-where `.ci/setup` builds it.
+(IEC 61966-2-1: linear 0.5 is sRGB 188), the pose sampler's own support-plane height, the raster
+run's files, and the raster backend drawing the same frame (the same light must give the same colours).
+The Blender tests need Blender's Python environment (`chocaff setup-cycles`, or CHOCAFF_BLENDER_PYTHON);
+they skip with that reason where it is missing, and fail under CI=true, where `.ci/setup` builds it.
 """
 
 from __future__ import annotations
@@ -19,9 +20,14 @@ import numpy as np
 import pytest
 
 from chocaff.core.camera import CHOC_INTRINSICS, Intrinsics
-from chocaff.render.cycles import CyclesOptions, composite, principled
-from chocaff.render.new import NewDataConfig, NewFrameJob, resolve_inputs, run_new_full
-from chocaff.scene.description import SceneMesh, support_plane
+from chocaff.render.config import RenderConfig, RunOptions
+from chocaff.render.cycles import CyclesOptions, layers_from_passes, principled
+from chocaff.render.inputs import resolve_inputs
+from chocaff.render.job import NewFrameJob
+from chocaff.render.new import run_new_full
+from chocaff.scene.frame import FrameDescription, FrameMesh, support_plane
+from chocaff.scene.look import Look
+from chocaff.scene.materials import skin_surface, surface_of
 from renderers.cycles.client import CyclesWorker, find_blender_python
 from renderers.errors import RendererError
 
@@ -40,45 +46,65 @@ BACKGROUNDS = ("000000.png", "000003.png")
 FRAMES = 4
 
 
-def _config(out: Path, renderer: str, *, workers: int = 1, threads: int = 1) -> NewDataConfig:
-    return NewDataConfig(out=out, intrinsics=SMALL, object_ids=(BOX, GLASS), background_names=BACKGROUNDS,
-                         frames_per_pair=1, table_top_fraction=0.25, workers=workers, progress=False,
-                         contact_sheet=False, resume=False, renderer=renderer,
-                         cycles=CyclesOptions(samples=4, denoise=False, threads=threads))
+def _config(renderer: str, **kw) -> RenderConfig:
+    return RenderConfig(intrinsics=SMALL, object_ids=(BOX, GLASS), background_names=BACKGROUNDS, frames_per_pair=1,
+                        table_top_fraction=0.25, renderer=renderer, cycles=CyclesOptions(samples=4, denoise=False),
+                        **kw)
+
+
+def _options(out: Path, *, workers: int = 1, threads: int = 1) -> RunOptions:
+    return RunOptions(out=out, workers=workers, progress=False, contact_sheet=False, resume=False,
+                      cycles_threads=threads)
+
+
+class _Plane:
+    """A background record's plane fields (what the backends read of it)."""
+
+    name, plane_from_json, camera_height_m, camera_pitch_deg, support_rows = "grey", False, 0.5, 20.0, (0.5, 1.0)
+
+
+def _frame(meshes, light, k=SMALL, photo=None) -> FrameDescription:
+    """A frame description of the given meshes and light over a grey photo, without shadows or camera."""
+    photo = np.full((k.height, k.width, 3), 128, np.uint8) if photo is None else photo
+    return FrameDescription(index="000001", spec=None, intrinsics=k, annotation=None, plan=None, pose_attempts=1,
+                            category=None, grasp=None, background=_Plane(), photo=photo, light_photo=photo,
+                            meshes=tuple(meshes), light=light, shadows=False, support_plane=support_plane(0.5, 20.0),
+                            footprint_uv=None, contact_shadow=None, camera=None, randomisation=None, cycles_seed=1)
 
 
 # --------------------------------------------------------------------------- pure
 
 
-def test_composite_keeps_untouched_photo_bytes_and_darkens_in_linear_light():
+def test_layers_keep_untouched_photo_bytes_and_darken_in_linear_light():
     photo = np.full((4, 6, 3), 255, np.uint8)
     photo[0, 0] = (17, 99, 201)
     rgba = np.zeros((4, 6, 4), np.float32)
     catcher = np.ones((4, 6, 3), np.float32)
-    out = composite({"rgba": rgba, "catcher": catcher}, photo)
-    assert np.array_equal(out, photo)  # no object, no shadow: the photo's own bytes
+    layer, under = layers_from_passes({"rgba": rgba, "catcher": catcher}, photo)
+    assert np.array_equal(under, photo) and not layer.any()  # no object, no shadow: the photo's own bytes
     # a uniform shadow factor 0.5 on white: half the linear light, sRGB 188 (IEC 61966-2-1)
-    out = composite({"rgba": rgba, "catcher": np.full_like(catcher, 0.5)}, photo)
-    assert np.all(out[1:, 1:] == 188)
-    # an opaque pixel of linear 0.2158 (sRGB 128) replaces the photo
+    _, under = layers_from_passes({"rgba": rgba, "catcher": np.full_like(catcher, 0.5)}, photo)
+    assert np.all(under[1:, 1:] == 188)
+    # an opaque pixel of linear 0.2158 (sRGB 128); half covered by premultiplied linear 0.1079: straight 128
     rgba[2, 3] = (0.2158, 0.2158, 0.2158, 1.0)
-    out = composite({"rgba": rgba, "catcher": catcher}, photo)
-    assert tuple(out[2, 3]) == (128, 128, 128)
+    rgba[1, 3] = (0.1079, 0.1079, 0.1079, 0.5)
+    layer, _ = layers_from_passes({"rgba": rgba, "catcher": catcher}, photo)
+    assert tuple(layer[2, 3]) == (128, 128, 128, 255) and tuple(layer[1, 3]) == (128, 128, 128, 128)
 
 
 def test_principled_mapping_glass_skin_and_texture():
     import trimesh
 
     box = trimesh.creation.box((0.1, 0.1, 0.1))
-    glass = principled(SceneMesh("object:29", box, np.eye(4), 1, material={"kind": "glass", "base_color": [0.95] * 3,
-                                                                          "opacity": 0.25, "roughness": 0.05,
-                                                                          "ior": 1.5}))
-    assert glass["transmission"] == 1.0 and glass["ior"] == 1.5 and glass["roughness"] <= 0.05
-    skin = principled(SceneMesh("grasp:1", box, np.eye(4), 2, skin_tone=(0.8, 0.6, 0.5)))
+    _, glass = surface_of("object:29", box, {"kind": "glass", "base_color": [0.95] * 3, "opacity": 0.25,
+                                             "roughness": 0.05, "ior": 1.5})
+    p = principled(glass)
+    assert p["transmission"] == 1.0 and p["ior"] == 1.5 and p["roughness"] <= 0.05
+    skin = principled(skin_surface((0.8, 0.6, 0.5)), skin=True)
     assert skin["subsurface"]["weight"] > 0 and skin["tone_variation"]["amount"] > 0
     assert skin["base_color"] == [0.8, 0.6, 0.5]
-    card = principled(SceneMesh("object:0", box, np.eye(4), 1, material={"kind": "cardboard", "roughness": 0.85}))
-    assert card["roughness"] >= 0.8 and card.get("transmission", 0.0) == 0.0
+    _, card = surface_of("object:0", box, {"kind": "cardboard", "roughness": 0.85})
+    assert principled(card)["roughness"] >= 0.8 and principled(card).get("transmission", 0.0) == 0.0
 
 
 def test_the_arm_look_reaches_the_worker_as_the_raster_path_draws_it():
@@ -90,19 +116,18 @@ def test_the_arm_look_reaches_the_worker_as_the_raster_path_draws_it():
 
     from chocaff.render.cycles import scene_spec
     from chocaff.scene import skin as S
-    from chocaff.scene.description import Environment, SceneDescription
+    from chocaff.scene.environment import EnvironmentCache
+    from chocaff.scene.lighting import draw_flat_lighting
+    from chocaff.scene.materials import SurfaceCache
 
     arm = trimesh.creation.cylinder(radius=0.03, height=0.4, sections=24)
     dist = S.wrist_distance(arm.vertices, (0.0, 0.0, 1.0), 0.2)
     draw = dataclasses.replace(S.draw_skin(S.skin_rng(0, 1)),
                                sleeve=S.SleeveDraw(0.05, "checker", ((0.2, 0.5, 0.3),), 0.08, 0.02, (0.9, 0.9, 0.9), 3))
     look = S.arm_look(S.arm_geometry(arm.vertices, arm.faces, dist), draw)
-    from renderers.rgb_renderer import draw_lighting
-
-    scene = SceneDescription(SMALL, (SceneMesh("grasp:1", arm, np.eye(4), 2, skin_tone=(0.8, 0.6, 0.5),
-                                               appearance=look),), draw_lighting(np.random.default_rng(0)),
-                             Environment(colour=(1.0, 1.0, 1.0)), None, np.zeros((60, 80, 3), np.uint8), "p")
-    spec, arrays, images = scene_spec(scene, CyclesOptions(), 1)
+    frame = _frame([FrameMesh("grasp:1", "arm", arm, np.eye(4), 2, 3, skin_tone=(0.8, 0.6, 0.5), appearance=look)],
+                   draw_flat_lighting(np.random.default_rng(0)))
+    spec, arrays, images = scene_spec(frame, CyclesOptions(), 1, SurfaceCache(), EnvironmentCache())
     obj = spec["objects"][0]
     n = len(arm.faces)
     assert arrays[obj["corner_colour"]].shape == (3 * n, 3) and arrays[obj["corner_uv"]].shape == (3 * n, 2)
@@ -138,8 +163,8 @@ def test_a_python_without_bpy_is_a_one_line_error():
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("cycles")
-    raster = run_new_full(_config(root / "raster", "raster"))
-    cycles = run_new_full(_config(root / "cycles", "cycles", workers=2))
+    raster = run_new_full(_config("raster"), _options(root / "raster"))
+    cycles = run_new_full(_config("cycles"), _options(root / "cycles", workers=2))
     return root, raster, cycles
 
 
@@ -152,8 +177,13 @@ def _rows(out: Path) -> dict[str, dict]:
     return rows
 
 
+#: What the camera's record holds of its draw (the rest it measured on the backend's image).
+CAMERA_DRAW = ("focus_ratio", "aperture_mm", "motion_length_px", "motion_angle_deg", "vignetting", "jpeg_quality",
+               "noise", "noise_seed")
+
+
 @needs_blender
-def test_labels_masks_depth_amodal_identical_between_raster_and_cycles(runs):
+def test_labels_light_and_draws_identical_between_raster_and_cycles(runs):
     root, raster, cycles = runs
     assert not raster.result.failures and not cycles.result.failures
     a, b = _rows(root / "raster"), _rows(root / "cycles")
@@ -161,7 +191,7 @@ def test_labels_masks_depth_amodal_identical_between_raster_and_cycles(runs):
     compared = 0
     for idx, ra in a.items():
         rb = b[idx]
-        assert rb["extra"]["renderer"]["backend"] == "cycles"
+        assert rb["extra"]["renderer"]["backend"] == "cycles" and ra["extra"]["renderer"]["backend"] == "raster"
         for kind in ("label", "affordance", "mask", "depth", "amodal"):
             fa, fb = root / "raster" / ra["files"][kind], root / "cycles" / rb["files"][kind]
             assert fa.read_bytes() == fb.read_bytes(), (idx, kind)
@@ -170,10 +200,12 @@ def test_labels_masks_depth_amodal_identical_between_raster_and_cycles(runs):
             rel = ra["extra"]["choc_files"][kind]
             assert (root / "raster" / rel).read_bytes() == (root / "cycles" / rel).read_bytes(), (idx, kind)
         assert ra["sha256"]["rgb"] != rb["sha256"]["rgb"]  # the RGB did come from another backend
-        # the same row but for the RGB and what each backend records of its look (light, camera, renderer)
-        scene = ("source", "mode", "sampler", "choc_files", "tablecloth", "distractors", "skin")
-        strip = lambda r: {**r, "sha256": {**r["sha256"], "rgb": None},
-                           "extra": {k: v for k, v in r["extra"].items() if k in scene}}
+        # one frame description: the same light record, colour and camera draws, cloth, clutter and skin
+        drawn = lambda r: {**{k: v for k, v in r["extra"].items() if k not in ("renderer", "plane_shadow", "camera")},
+                           "camera": {k: r["extra"]["camera"][k] for k in CAMERA_DRAW}}
+        assert drawn(ra) == drawn(rb)
+        assert ra["extra"]["lighting"]["source"] in ("hdri", "photo")
+        strip = lambda r: {**r, "sha256": {**r["sha256"], "rgb": None}, "extra": None}
         assert strip(ra) == strip(rb)
         assert ("skin" in ra["extra"]) == (ra["grasp_id"] is not None)  # both backends drew the same arm look
     assert compared == 5 * FRAMES
@@ -189,37 +221,31 @@ def test_cycles_index_pass_equals_the_exact_label_mask(runs, tmp_path):
     80x60 one pixel is 0.3-1% of an object, and llvmpipe snaps vertices to 1/256 px, which moves a pixel centre
     lying within 1/500 px of an edge to the other side). Every frame of the runs, plus each box turned by
     flip_box, plus each frame's mirror-image hand side where there is one."""
-    from chocaff.choc.poses import read_annotation
     from chocaff.render.cycles import index_iou
-    from renderers.rgb_renderer import draw_lighting
+    from chocaff.render.label_pass import label_views
 
-    root, _, _ = runs
-    cfg = replace(_config(tmp_path, "cycles"), intrinsics=OFF_CENTRE)
+    cfg = replace(_config("cycles", distractors=False, second_hand=False), intrinsics=OFF_CENTRE)
     inputs = resolve_inputs(cfg)
-    job = NewFrameJob(cfg, inputs.frames, inputs.objects, inputs.backgrounds, inputs.grasps, inputs.grasp_root)
+    job = NewFrameJob(cfg, tmp_path, inputs)
     job.setup()
-    lighting = draw_lighting(np.random.default_rng(0))  # not used by the index pass
     seen = {"glass": 0, "box_flipped": 0, "left": 0, "right": 0, "table": 0}
     try:
-        rows = _rows(root / "raster")
-        for idx, r in rows.items():
-            a = read_annotation(root / "raster" / r["extra"]["choc_files"]["annotations"])
+        for spec in inputs.frames:
+            frame, _ = job.describer.describe(spec.index)
+            a = frame.annotation
             variants = [a]
-            if r["object_id"] == BOX:
+            if a.object_id == BOX:
                 variants.append(replace(a, flip_box=True))
             if a.grasp_id is not None:  # the same grasp type by the other hand (grasp id = 6 obj + 3 hand + type)
-                other = a.grasp_id - 3 if (a.grasp_id % 6) >= 3 else a.grasp_id + 3
-                variants.append(replace(a, grasp_id=other))
+                variants.append(replace(a, grasp_id=a.grasp_id - 3 if (a.grasp_id % 6) >= 3 else a.grasp_id + 3))
             for v in variants:
-                lm, _ = job._object(v.object_id)
                 grasp = inputs.grasps[v.grasp_id] if v.grasp_id is not None else None
-                hand = job._hand(v.grasp_id)[0] if grasp is not None else None
-                views = job._label_views(v, lm, hand)
-                scene = job.describe(v, lm, grasp, hand, views, lighting, inputs.backgrounds[v.background_id])
-                index = job.cycles_backend().render_index(scene, frame=idx)
-                iou = index_iou(index, views["instance"])
-                assert iou and min(iou.values()) >= 0.999, (idx, v.flip_box, iou)
-                seen["glass"] += r["object_id"] == GLASS
+                meshes = job.describer.held(v, job.describer.assets.object(v.object_id)[0], grasp)
+                views = label_views(job.describer.labels, meshes)
+                index = job.cycles_backend().render_index(replace(frame, annotation=v, meshes=tuple(meshes)))
+                iou = index_iou(index, views.instance)
+                assert iou and min(iou.values()) >= 0.999, (spec.index, v.flip_box, iou)
+                seen["glass"] += v.object_id == GLASS
                 seen["box_flipped"] += bool(v.flip_box)
                 seen["table"] += grasp is None
                 if grasp is not None:
@@ -234,7 +260,7 @@ def test_hybrid_sends_only_glass_to_cycles_and_cycles_repeats_bitwise(runs):
     """A hybrid run (2 Blender threads instead of 1, another run): its glass frames are byte-identical to the
     Cycles run's, its other frames to the raster run's."""
     root, _, _ = runs
-    hybrid = run_new_full(_config(root / "hybrid", "hybrid", threads=2))
+    hybrid = run_new_full(_config("hybrid"), _options(root / "hybrid", threads=2))
     assert not hybrid.result.failures
     h, c, r = _rows(root / "hybrid"), _rows(root / "cycles"), _rows(root / "raster")
     kinds = set()
@@ -244,53 +270,140 @@ def test_hybrid_sends_only_glass_to_cycles_and_cycles_repeats_bitwise(runs):
         assert backend == ("cycles" if row["object_id"] == GLASS else "raster"), idx
         ref = c if backend == "cycles" else r
         assert row["sha256"]["rgb"] == ref[idx]["sha256"]["rgb"], (idx, backend)
+        assert row["extra"]["lighting"] == r[idx]["extra"]["lighting"]  # hybrid lights every frame alike
     assert kinds == {"cycles", "raster"}
 
 
 @needs_blender
 def test_a_bad_frame_fails_alone_and_the_worker_goes_on(tmp_path):
     with CyclesWorker(BLENDER) as worker:
-        (tmp_path / "scene.json").write_text('{"version": 1, "camera": {}}')
+        (tmp_path / "scene.json").write_text('{"version": 2, "camera": {}}')
         with pytest.raises(RendererError) as err:
             worker.render(tmp_path)
         assert "Cycles:" in str(err.value) and "\n" not in str(err.value)
         assert worker.start()["blender"]  # still alive, answers the next request
 
 
-@needs_blender
-def test_an_environment_image_lights_from_its_zenith(tmp_path):
-    """An equirectangular sky (bright upper half, dark lower half) and no lamps: a white diffuse sphere is lit from
-    above, so its upper half is brighter (the image's zenith is the scene's up, the camera's +y here)."""
+def _map_frame(tmp_path: Path, env: np.ndarray, yaw_deg: float, material: dict):
+    """A white sphere 0.6 m before the camera lit only by the map `env` (no lamps) turned by `yaw_deg`, and
+    the EnvironmentCache that knows the map."""
+    import OpenEXR
     import trimesh
 
-    from chocaff.core.images import write_png
-    from chocaff.render.cycles import CyclesBackend
-    from chocaff.scene.description import Environment, SceneDescription
-    from renderers.rgb_renderer import LightSpec, Lighting
+    from chocaff.scene.environment import EnvironmentCache, FrameLighting, Hdri, camera_from_env
 
-    sky = np.zeros((64, 128, 3), np.uint8)
-    sky[:32], sky[32:] = 255, 10
-    write_png(tmp_path / "sky.png", sky)
-    sphere = trimesh.creation.icosphere(3, radius=0.1)
+    path = tmp_path / f"map{yaw_deg:+.0f}.exr"
+    OpenEXR.File({"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage},
+                 {"RGB": np.ascontiguousarray(env, np.float32)}).write(str(path))
+    hdri = Hdri(path.stem, path, "indoor", "CC0-1.0", "test")
+    rot = camera_from_env(0.0, yaw_deg)
+    light = FrameLighting("hdri", hdri.name, str(path), yaw_deg, tuple(tuple(r) for r in rot), (1.0, 1.0, 1.0))
     pose = np.eye(4)
     pose[2, 3] = -0.6
-    dark = LightSpec((0.0, -1.0, 0.0), (1.0, 1.0, 1.0), 0.0)
-    scene = SceneDescription(
-        intrinsics=SMALL, photo=np.full((60, 80, 3), 128, np.uint8), photo_name="grey",
-        meshes=(SceneMesh("object:s", sphere, pose, 1, material={"kind": "plastic", "base_color": [0.9] * 3,
-                                                                  "roughness": 1.0}),),
-        lighting=Lighting(dark, dark, 0.0, 6500.0), environment=Environment(tmp_path / "sky.png", 0.0, 1.0),
-        support_plane=None)
-    backend = CyclesBackend(CyclesOptions(samples=16, denoise=False, threads=1))
+    sphere = FrameMesh(f"object:sphere:{material['kind']}", "object", trimesh.creation.icosphere(3, radius=0.1), pose,
+                       1, material=material)
+    return _frame([sphere], light), EnvironmentCache(hdris=[hdri])
+
+
+def _both(frame, environments) -> dict[str, np.ndarray]:
+    """The frame's layer from each backend."""
+    from chocaff.render.cycles import CyclesBackend
+    from chocaff.render.raster import RasterBackend
+
+    raster = RasterBackend(frame.intrinsics, environments)
     try:
-        rgba = backend.render(scene, 1).passes["rgba"]
+        out = {"raster": raster.renderer.render(raster.items(frame.meshes), raster.lighting(frame))}
     finally:
-        backend.close()
-    covered = rgba[:, :, 3] > 0.99
-    rows = np.nonzero(covered.any(axis=1))[0]
-    quarter = (rows.max() - rows.min()) // 4
-    hi, lo = rows.min() + quarter, rows.max() - quarter
-    lum = rgba[:, :, :3].mean(axis=2)
-    # Lambert under an upper-hemisphere sky: irradiance (1 + cos theta) / 2, ~0.9 near the top, ~0.1 near the bottom
-    top, bottom = lum[:hi][covered[:hi]].mean(), lum[lo + 1:][covered[lo + 1:]].mean()
-    assert top > 3 * bottom, (top, bottom)
+        raster.close()
+    cycles = CyclesBackend(CyclesOptions(samples=16, denoise=False), 1, environments=environments)
+    try:
+        out["cycles"] = layers_from_passes(cycles.render(frame).passes, frame.photo)[0]
+    finally:
+        cycles.close()
+    return out
+
+
+def _linear(layer: np.ndarray, sel: np.ndarray) -> np.ndarray:
+    from chocaff.core.colour import srgb_to_linear
+
+    return srgb_to_linear(layer[:, :, :3][sel] / 255.0).mean(axis=0)
+
+
+@needs_blender
+def test_one_map_lights_a_sphere_from_the_same_side_in_both_backends(tmp_path):
+    """A dark map with one bright patch (left of the camera, then, turned 90 degrees, behind it), and a white
+    sphere: both backends light the sphere on the side the patch is, by the same amount; a uniform map gives
+    both the same colour (to 2%), for a diffuse, a glazed and a metal surface."""
+    from renderers.ibl import directions
+
+    dirs = directions(64, 128)
+    patch = np.full((64, 128, 3), 0.02, np.float32)
+    patch[dirs @ np.array([-1.0, 0.0, 0.0]) > 0.97] = 40.0  # the map's -x: the camera's left when not turned
+    white = {"kind": "plastic", "base_color": [0.9] * 3, "roughness": 1.0}
+    for yaw, side in ((0.0, -1), (-90.0, 0)):
+        frame, envs = _map_frame(tmp_path, patch, yaw, white)
+        for name, layer in _both(frame, envs).items():
+            cover = layer[:, :, 3] == 255
+            lum = layer[:, :, :3].astype(float).mean(axis=2)
+            ys, xs = np.nonzero(cover)
+            dx = float((xs * lum[cover]).sum() / lum[cover].sum() - xs.mean())
+            if side:
+                assert dx * side > 5.0, (name, yaw, dx)  # the lit side is the patch's
+            else:
+                assert abs(dx) < 2.0, (name, yaw, dx)  # turned behind the camera: lit head-on
+    uniform = np.full((64, 128, 3), 0.5, np.float32)
+    for material in (white, {"kind": "ceramic", "base_color": [0.9, 0.3, 0.2], "roughness": 0.25},
+                     {"kind": "metal", "base_color": [0.72, 0.58, 0.04], "metallic": 1.0, "roughness": 0.3}):
+        frame, envs = _map_frame(tmp_path, uniform, 0.0, material)
+        got = _both(frame, envs)
+        sel = (got["raster"][:, :, 3] == 255) & (got["cycles"][:, :, 3] == 255)
+        r, c = _linear(got["raster"], sel), _linear(got["cycles"], sel)
+        tol = 0.2 if material["kind"] == "metal" else 0.02  # metals: the split-sum fit against a path tracer
+        assert np.allclose(r, c, rtol=tol, atol=0.004), (material["kind"], r, c)
+
+
+#: Objects of the light-agreement test: the first eight of the bundled library (boxes, mugs, a metal goblet,
+#: plastic cups and stems, a wine glass, which the comparison leaves out: glass refracts only in Cycles).
+AGREE_OBJECTS = (0, 1, 2, 3, 5, 6, 7, 8)
+AGREE_BACKGROUNDS = ("000003.png", "000016.jpg")
+
+
+@needs_blender
+def test_raster_and_cycles_give_the_object_and_arm_the_same_light(tmp_path):
+    """The same frames drawn by both backends (no camera effects or colour jitter, which are the same draws
+    for both): per frame, the object's and the arm's mean linear colour agree within a factor 1.5 in luminance
+    and 0.03 in red and blue share, on at least 80% of the frames without glass."""
+    from chocaff.core.colour import LUMA
+
+    look = Look.from_options("environment", True, "none")
+    cfg = RenderConfig(intrinsics=CHOC_INTRINSICS.with_size(160, 120), object_ids=AGREE_OBJECTS,
+                       background_names=AGREE_BACKGROUNDS, frames_per_pair=1, table_top_fraction=0.0,
+                       randomise=False, look=look, renderer="hybrid", cycles=CyclesOptions(samples=16, denoise=True))
+    inputs = resolve_inputs(cfg)
+    job = NewFrameJob(cfg, tmp_path, inputs, cycles_threads=2)
+    job.setup()
+    results = []
+    try:
+        for spec in inputs.frames:
+            frame, views = job.describer.describe(spec.index)
+            if frame.has_glass:
+                continue
+            raster = job.backend(replace(frame, meshes=frame.meshes)).layers(frame, views) if not frame.has_glass \
+                else None
+            cycles = job.cycles_backend().layers(frame, views)
+            ok = True
+            for inst in (1, 2):
+                import cv2
+
+                sel = cv2.erode((views.instance == inst).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+                if sel.sum() < 20:
+                    continue
+                r, c = _linear(raster.rgba, sel), _linear(cycles.rgba, sel)
+                ratio = float(r @ LUMA) / max(float(c @ LUMA), 1e-6)
+                share = np.abs(r / r.sum() - c / c.sum())[[0, 2]].max()
+                ok &= 1 / 1.5 <= ratio <= 1.5 and share <= 0.03
+            results.append(ok)
+    finally:
+        job.teardown()
+    assert len(results) >= 10
+    assert np.mean(results) >= 0.8, results

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from chocaff.core.errors import ChocaffError
-from chocaff.scene.environment import (EnvironmentCache, camera_from_env, draw_lighting, hdri_dir, read_hdris,
+from chocaff.scene.environment import (EnvironmentCache, camera_from_env, draw_environment_lighting, hdri_dir, read_hdris,
                                        photo_environment, photo_statistics)
 from renderers.ibl import dominant_light, project_sh
 
@@ -68,10 +68,10 @@ def test_draw_is_deterministic_recorded_and_follows_the_photo_exposure():
     rng_photo = np.random.default_rng(0)
     photo = (rng_photo.uniform(0.2, 0.5, (48, 64, 1)) * np.array([255, 200, 150])).astype(np.uint8)
     cache = EnvironmentCache()
-    draws = [draw_lighting(np.random.default_rng(7), background_name="p.png", photo=photo, pitch_deg=20.0,
+    draws = [draw_environment_lighting(np.random.default_rng(7), background_name="p.png", photo=photo, pitch_deg=20.0,
                            scene="indoor", cache=cache) for _ in range(2)]
     assert draws[0].to_json() == draws[1].to_json()
-    many = [draw_lighting(np.random.default_rng(s), background_name="p.png", photo=photo, pitch_deg=20.0,
+    many = [draw_environment_lighting(np.random.default_rng(s), background_name="p.png", photo=photo, pitch_deg=20.0,
                           scene="indoor", cache=cache) for s in range(12)]
     target = photo_statistics(photo)
     for fl in many:

@@ -19,7 +19,8 @@ from chocaff.core.errors import ChocaffError
 from chocaff.core.images import read_image
 from chocaff.dataset.bop import bop_bbox, export_bop, gt_info
 from chocaff.dataset.reader import open_dataset
-from chocaff.render.new import NewDataConfig, run_new_full
+from chocaff.render.config import RenderConfig, RunOptions
+from chocaff.render.new import run_new_full
 
 OBJECT_IDS = (0, 1, 2, 29)  # box, nonstem, stem and the clear cup: several splits of the default protocol
 
@@ -27,14 +28,15 @@ OBJECT_IDS = (0, 1, 2, 29)  # box, nonstem, stem and the clear cup: several spli
 @pytest.fixture(scope="module")
 def exported(tmp_path_factory):
     root = tmp_path_factory.mktemp("bop")
-    cfg = NewDataConfig(out=root / "ds", seed=3, frames_per_pair=1, table_top_fraction=0.25, object_ids=OBJECT_IDS,
-                        background_names=("000000.png", "000005.png"), workers=1, progress=False,
-                        contact_sheet=False, randomise=False, intrinsics=CHOC_INTRINSICS.with_size(320, 240))
-    run_new_full(cfg)
+    cfg = RenderConfig(seed=3, frames_per_pair=1, table_top_fraction=0.25, object_ids=OBJECT_IDS,
+                       background_names=("000000.png", "000005.png"), randomise=False,
+                       intrinsics=CHOC_INTRINSICS.with_size(320, 240))
+    ds = root / "ds"
+    run_new_full(cfg, RunOptions(out=ds, workers=1, progress=False, contact_sheet=False))
     out = root / "bop" / "chocaff"
-    res = CliRunner().invoke(app, ["export", str(cfg.out), "--format", "bop", "-o", str(out), "--no-progress"])
+    res = CliRunner().invoke(app, ["export", str(ds), "--format", "bop", "-o", str(out), "--no-progress"])
     assert res.exit_code == 0, res.output
-    return cfg.out, out
+    return ds, out
 
 
 def _scene_files(out):

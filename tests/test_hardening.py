@@ -544,14 +544,15 @@ def test_check_verifies_the_choc_root_and_reports_extra_files(tmp_path: Path) ->
     from dataclasses import replace
 
     from chocaff.dataset.check import check_dataset
-    from chocaff.render.new import NewDataConfig, run_new_full
+    from chocaff.render.config import RenderConfig, RunOptions
+    from chocaff.render.new import run_new_full
     from test_render_new import build_assets
 
     lib, gdir = build_assets(tmp_path / "assets")
     out = tmp_path / "out"
-    cfg = NewDataConfig(out=out, seed=5, frames_per_pair=1, objects=lib, grasps=gdir, limit=2,
-                        background_names=("000000.png", "000001.png"), workers=1, progress=False, contact_sheet=False)
-    run_new_full(cfg)
+    cfg = RenderConfig(seed=5, frames_per_pair=1, objects=lib, grasps=gdir, limit=2,
+                       background_names=("000000.png", "000001.png"))
+    run_new_full(cfg, RunOptions(out=out, workers=1, progress=False, contact_sheet=False))
     listed = (out / HASH_LIST).read_text().splitlines()
     assert any("/annotations/" in ln for ln in listed) and any("extra/grasps/" in ln for ln in listed)
     assert check_dataset(out).ok, check_dataset(out).errors

@@ -18,7 +18,8 @@ import trimesh
 from chocaff.core.camera import Intrinsics
 from renderers.ibl import (Ibl, directions, dominant_light, irradiance, prefilter_atlas, project_sh,
                            remove_directional, sh_basis, solid_angles)
-from renderers.rgb_renderer import RgbItem, RgbRenderer
+from chocaff.scene.materials import rgb_item
+from renderers.rgb_renderer import RgbRenderer
 
 K = Intrinsics(fx=200.0, fy=200.0, cx=64.0, cy=64.0, width=128, height=128)
 CENTRE = np.array([0.0, 0.0, -1.0])
@@ -49,7 +50,7 @@ def sphere_render():
     mesh = trimesh.creation.icosphere(subdivisions=5, radius=RADIUS)
     pose = np.eye(4)
     pose[:3, 3] = CENTRE
-    item = RgbItem("sphere", mesh, pose, WHITE)
+    item = rgb_item("sphere", mesh, pose, WHITE)
     r = RgbRenderer(K)
     yield lambda ibl: r.render([item], ibl)
     r.close()

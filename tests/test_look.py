@@ -1,8 +1,10 @@
-"""The RGB look of new frames (environment light, shadows, camera effects) never touches the labels.
+"""The RGB look of new frames (light, shadows, camera, clutter): each switch changes its own pixels only.
 
-Oracle: the same run (seed, bundled assets) rendered with everything off (`Look.flat()`, the path
-before environments) and with everything on: every label, mask, amodal, depth and annotation file is
-byte-identical, the RGB is not, and every frame records its lighting and camera draws.
+Oracles: the exact label pass (the same views with and without an effect), the frames' recorded draws,
+and what an effect can do to a pixel: a shadow only darkens, and only outside the meshes; clutter only
+changes pixels inside its own silhouettes or darkens (its shadows); the camera changes no draw of any
+other concern. Every frame is built by the job itself (`chocaff.render.job.NewFrameJob`), so what is
+compared is exactly what `chocaff render` writes.
 """
 
 from __future__ import annotations
@@ -11,16 +13,106 @@ import json
 from dataclasses import replace
 from pathlib import Path
 
+import cv2
+import numpy as np
 import pytest
 
 from chocaff.core.camera import CHOC_INTRINSICS
-from chocaff.render.new import NewDataConfig, run_new_full
+from chocaff.render.config import RenderConfig, RunOptions
+from chocaff.render.inputs import resolve_inputs
+from chocaff.render.job import NewFrameJob
+from chocaff.render.new import run_new_full
 from chocaff.scene.camera_effects import CameraEffects
-from chocaff.scene.look import Look
+from chocaff.scene.look import Look, compose
 
-SMALL = replace(CHOC_INTRINSICS, fx=CHOC_INTRINSICS.fx / 2, fy=CHOC_INTRINSICS.fy / 2, cx=CHOC_INTRINSICS.cx / 2,
-                cy=CHOC_INTRINSICS.cy / 2, width=CHOC_INTRINSICS.width // 2, height=CHOC_INTRINSICS.height // 2)
+SMALL = CHOC_INTRINSICS.with_size(320, 240)
 ALWAYS = CameraEffects(defocus_probability=1.0, motion_probability=1.0, jpeg_probability=1.0)
+#: A photo with its own table (plane shadows from its JSON) and two room views (tablecloth and clutter).
+BACKGROUNDS = ("000003.png", "000016.jpg", "000027.jpg")
+OBJECTS = (0, 1, 3)
+#: Switches compared with camera effects and colour jitter off, so a pixel's change stays where it is made.
+PLAIN = Look.from_options("environment", True, "none")
+
+
+def _config(**kw) -> RenderConfig:
+    base = dict(intrinsics=SMALL, object_ids=OBJECTS, background_names=BACKGROUNDS, frames_per_pair=2,
+                table_top_fraction=0.5, randomise=False, look=PLAIN, seed=4)
+    return RenderConfig(**{**base, **kw})
+
+
+def _frames(config: RenderConfig, tmp: Path, n: int = 8) -> dict[str, tuple]:
+    """index -> (frame, views, rgb, record) of the first n planned frames, made as `chocaff render` makes them."""
+    inputs = resolve_inputs(config)
+    job = NewFrameJob(config, tmp, inputs)
+    out = {}
+    try:
+        for spec in inputs.frames[:n]:
+            frame, views = job.describer.describe(spec.index)
+            layers = job.backend(frame).layers(frame, views)
+            rgb, camera = compose(frame, layers, views.depth, views.instance)
+            out[spec.index] = (frame, views, rgb, {**frame.record(), **camera, **layers.record})
+    finally:
+        job.teardown()
+    return out
+
+
+@pytest.fixture(scope="module")
+def base(tmp_path_factory):
+    return _frames(_config(), tmp_path_factory.mktemp("base"))
+
+
+def _same_draws(a: dict, b: dict, *, but: tuple[str, ...]) -> None:
+    keys = (set(a) | set(b)) - set(but)
+    for k in sorted(keys):
+        assert a.get(k) == b.get(k), k
+
+
+def _dilate(mask: np.ndarray, px: int) -> np.ndarray:
+    return cv2.dilate(mask.astype(np.uint8), np.ones((2 * px + 1, 2 * px + 1), np.uint8)) > 0
+
+
+def test_no_shadows_changes_only_shadowed_pixels(base, tmp_path):
+    off = _frames(_config(look=replace(PLAIN, shadows=False)), tmp_path)
+    plane_shadowed = 0
+    for idx, (frame, views, rgb, rec) in base.items():
+        f2, v2, rgb2, rec2 = off[idx]
+        _same_draws(rec, rec2, but=("plane_shadow", "contact_shadow"))
+        assert np.array_equal(views.labels, v2.labels) and np.array_equal(views.depth, v2.depth)
+        outside = ~_dilate(views.instance > 0, 1)
+        a, b = rgb.astype(int), rgb2.astype(int)
+        assert (a[outside] <= b[outside]).all(), idx  # outside the meshes a shadow only darkens
+        plane_shadowed += int(((a < b).any(axis=2) & outside).sum() > 50)
+        assert rec2["plane_shadow"] is None and rec2["contact_shadow"] is None
+    assert plane_shadowed >= 2, "the run must show plane shadows for the test to mean anything"
+
+
+def test_no_distractors_changes_only_their_pixels_and_shadows(base, tmp_path):
+    off = _frames(_config(distractors=False, second_hand=False), tmp_path)
+    with_clutter = 0
+    for idx, (frame, views, rgb, rec) in base.items():
+        f2, v2, rgb2, rec2 = off[idx]
+        _same_draws(rec, rec2, but=("distractors", "distractor_containers", "distractor_labels", "second_hand",
+                                    "plane_shadow"))
+        assert frame.annotation == f2.annotation  # the pose did not move
+        # their silhouettes and the anti-aliasing round them (a 1.5 px Gaussian of the coverage: 5 px reach)
+        theirs = _dilate((views.instance == 3) | ((views.instance == 2) & (v2.instance != 2)), 5)
+        changed = views.labels != v2.labels
+        assert not (changed & ~theirs).any(), idx  # labels change only where clutter stands in front
+        a, b = rgb.astype(int), rgb2.astype(int)
+        elsewhere = ~theirs
+        assert (a[elsewhere] <= b[elsewhere] + 1).all(), idx  # elsewhere clutter only casts shadows
+        with_clutter += bool(frame.clutter)
+    assert with_clutter >= 2
+
+
+def test_camera_effects_move_no_other_draw(base, tmp_path):
+    on = _frames(_config(look=replace(PLAIN, camera=ALWAYS)), tmp_path)
+    for idx, (frame, views, rgb, rec) in base.items():
+        f2, v2, rgb2, rec2 = on[idx]
+        _same_draws(rec, rec2, but=("camera",))
+        assert rec["camera"] is None and rec2["camera"]["jpeg_quality"] >= 70
+        assert np.array_equal(views.labels, v2.labels)
+        assert not np.array_equal(rgb, rgb2)
 
 
 def _files(out: Path) -> dict[str, bytes]:
@@ -28,41 +120,27 @@ def _files(out: Path) -> dict[str, bytes]:
             if p.is_file() and p.suffix in (".png", ".json") and "mixed-reality" in p.parts}
 
 
-@pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    root = tmp_path_factory.mktemp("look")
-    base = NewDataConfig(limit=4, workers=1, progress=False, contact_sheet=False, intrinsics=SMALL,
-                         table_top_fraction=0.5)
-    out = {}
-    for name, look in (("off", Look.flat()), ("on", Look(camera=ALWAYS))):
-        cfg = replace(base, out=root / name, look=look)
-        run_new_full(cfg)
-        out[name] = cfg.out
-    return out
-
-
-def test_labels_masks_amodal_depth_are_byte_identical_with_effects_on_and_off(runs):
-    off, on = _files(runs["off"]), _files(runs["on"])
+def test_a_run_with_every_effect_and_one_with_none_share_every_label_file(tmp_path):
+    """Through `run_new_full`: the flat path (Look.flat(), no randomisation) and the full look give
+    byte-identical label, mask, amodal, depth and annotation files; every frame records its light and camera."""
+    cfg = _config(limit=4, background_names=("000003.png",), object_ids=(0,), frames_per_pair=4)
+    opts = RunOptions(workers=1, progress=False, contact_sheet=False)
+    run_new_full(replace(cfg, look=Look.flat()), replace(opts, out=tmp_path / "off"))
+    run_new_full(replace(cfg, look=Look(camera=ALWAYS), randomise=True), replace(opts, out=tmp_path / "on"))
+    off, on = _files(tmp_path / "off"), _files(tmp_path / "on")
     assert off.keys() == on.keys()
-    label_kinds = ("mask", "depth", "amodal", "annotations")
-    checked = [k for k in off if k.split("/")[1] in label_kinds]
-    assert len(checked) == 4 * len(label_kinds)
-    for k in checked:
-        assert off[k] == on[k], k
-    for split in ("training", "validation", "test_background", "test_instances"):
-        for kind in ("label", "affordance", "mask", "depth", "amodal"):
-            for p in sorted((runs["off"] / split / kind).glob("*.png")):
-                assert p.read_bytes() == (runs["on"] / split / kind / p.name).read_bytes(), p
+    kinds = ("mask", "depth", "amodal", "annotations", "affordance", "nocs")
+    checked = [k for k in off if k.split("/")[1] in kinds]
+    assert len(checked) == 4 * len(kinds)
+    assert all(off[k] == on[k] for k in checked)
     rgb = [k for k in off if k.split("/")[1] == "rgb"]
     assert rgb and all(off[k] != on[k] for k in rgb)
-
-
-def test_every_frame_records_its_light_and_camera(runs):
-    rows = [json.loads(line) for m in sorted(runs["on"].glob("*/manifest.jsonl")) for line in m.read_text().splitlines()]
+    rows = [json.loads(line) for m in sorted((tmp_path / "on").glob("*/manifest.jsonl"))
+            for line in m.read_text().splitlines()]
     assert len(rows) == 4
     for r in rows:
         e = r["extra"]
         assert e["lighting"]["source"] in ("hdri", "photo") and len(e["lighting"]["gain"]) == 3
         assert e["camera"]["jpeg_quality"] >= 70 and e["camera"]["motion_length_px"] > 0
         assert "noise_sigma" in e["camera"] and "defocus_sigma_px" in e["camera"]
-        assert "plane_shadow" in e
+        assert "plane_shadow" in e and e["renderer"] == {"backend": "raster"}

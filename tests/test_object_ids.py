@@ -125,7 +125,9 @@ def _unnumbered(src, dst):
 
 def test_render_numbers_held_containers_without_ids(tmp_path, label):
     from chocaff.dataset.reader import open_dataset
-    from chocaff.render.new import NewDataConfig, resolve_inputs, run_new_full
+    from chocaff.render.config import RenderConfig, RunOptions
+    from chocaff.render.inputs import resolve_inputs
+    from chocaff.render.new import run_new_full
 
     _cup(tmp_path / "cup.obj")
     _cup(tmp_path / "big.obj", radius=0.035)
@@ -137,15 +139,15 @@ def test_render_numbers_held_containers_without_ids(tmp_path, label):
     _unnumbered(tmp_path / "cup.usdc", objs / "cup.usdc")
     assert _id(objs / "cup.usdc") is None
     (tmp_path / "mine.toml").write_text(PROTOCOL)
-    cfg = NewDataConfig(out=tmp_path / "out", objects=objs, protocol=str(tmp_path / "mine.toml"), frames_per_pair=2,
-                        table_top_fraction=0.0, background_names=("000003.png",), object_ids=(1001,), workers=1,
-                        intrinsics=CHOC_INTRINSICS.with_size(*SIZE), randomise=False, progress=False,
-                        contact_sheet=False, limit=2, distractors=False, second_hand=False)  # the oracle: object + arm
-    run = run_new_full(cfg)
+    cfg = RenderConfig(objects=objs, protocol=str(tmp_path / "mine.toml"), frames_per_pair=2,
+                       table_top_fraction=0.0, background_names=("000003.png",), object_ids=(1001,),
+                       intrinsics=CHOC_INTRINSICS.with_size(*SIZE), randomise=False,
+                       limit=2, distractors=False, second_hand=False)  # the oracle: object + arm
+    run = run_new_full(cfg, RunOptions(out=tmp_path / "out", workers=1, progress=False, contact_sheet=False))
     assert run.inputs.assigned_ids == {"cup.usdc": 1001}
     assert any("cup.usdc records no object id: rendered as object 1001" in n for n in run.inputs.notes)
     assert not run.result.failures and len(run.result.records) == 2
-    out = cfg.out
+    out = tmp_path / "out"
     card = json.loads((out / "dataset.json").read_text())
     assert card["config"]["assigned_object_ids"] == {"cup.usdc": 1001}
     table = json.loads((out / "mixed-reality" / "extra" / "object_models" / "object_datastructure.json").read_text())

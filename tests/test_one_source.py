@@ -169,17 +169,17 @@ def test_options_of_the_other_mode_are_refused(tmp_path, args, flag):
 
 def test_cli_and_api_share_the_render_defaults():
     from chocaff.render import defaults
-    from chocaff.render.new import NewDataConfig
+    from chocaff.render.config import RenderConfig, RunOptions
 
-    cfg = NewDataConfig()
-    assert (cfg.workers, cfg.seed, cfg.frames_per_pair, cfg.table_top_fraction, cfg.max_clip) == (
+    cfg, opts = RenderConfig(), RunOptions()
+    assert (opts.workers, cfg.seed, cfg.frames_per_pair, cfg.table_top_fraction, cfg.max_clip) == (
         defaults.WORKERS, defaults.SEED, defaults.FRAMES_PER_PAIR, defaults.TABLE_TOP_FRACTION, defaults.MAX_CLIP)
-    assert cfg.workers is None, "the API, like the CLI, uses every core by default"
+    assert opts.workers is None, "the API, like the CLI, uses every core by default"
 
 
 @pytest.mark.parametrize("old, new, name", [
     ("chocaff.poses", "chocaff.choc.poses", "read_annotation"),
-    ("chocaff.render_new", "chocaff.render.new", "NewDataConfig"),
+    ("chocaff.render_new", "chocaff.render.new", "run_new_full"),
     ("chocaff.runner", "chocaff.runner.engine", "run_frames"),
     ("chocaff.hands", "chocaff.hands.model", "DIGITS"),
     ("chocaff.dataset", "chocaff.dataset.reader", "read_kind"),

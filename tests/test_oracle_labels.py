@@ -107,14 +107,15 @@ def _touches_border(image: np.ndarray) -> bool:
 
 @pytest.fixture(scope="module")
 def generated(tmp_path_factory):
-    from chocaff.render.new import NewDataConfig, run_new_full
+    from chocaff.render.config import RenderConfig, RunOptions
+    from chocaff.render.new import run_new_full
 
     out = tmp_path_factory.mktemp("oracle") / "new"
-    cfg = NewDataConfig(out=out, seed=11, frames_per_pair=FRAMES_PER_PAIR, table_top_fraction=0.15,
-                        intrinsics=CHOC_INTRINSICS.with_size(*SIZE), max_clip=0.35, randomise=False,
-                        object_ids=OBJECTS, background_names=BACKGROUNDS, workers=2, progress=False,
-                        contact_sheet=False, distractors=False, second_hand=False)  # the oracle draws object + arm
-    run = run_new_full(cfg)
+    cfg = RenderConfig(seed=11, frames_per_pair=FRAMES_PER_PAIR, table_top_fraction=0.15,
+                       intrinsics=CHOC_INTRINSICS.with_size(*SIZE), max_clip=0.35, randomise=False,
+                       object_ids=OBJECTS, background_names=BACKGROUNDS,
+                       distractors=False, second_hand=False)  # the oracle draws object + arm
+    run = run_new_full(cfg, RunOptions(out=out, workers=2, progress=False, contact_sheet=False))
     assert not run.result.failures
     return out, open_dataset(out)
 

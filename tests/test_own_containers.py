@@ -41,7 +41,9 @@ def test_own_container_gets_hand_held_frames_with_exact_labels(tmp_path):
 
     from chocaff.cli import app
     from chocaff.render.choc import build_config, run_choc
-    from chocaff.render.new import NewDataConfig, resolve_inputs, run_new_full
+    from chocaff.render.config import RenderConfig, RunOptions
+    from chocaff.render.inputs import resolve_inputs
+    from chocaff.render.new import run_new_full
 
     objs = tmp_path / "mine"
     objs.mkdir()
@@ -50,10 +52,10 @@ def test_own_container_gets_hand_held_frames_with_exact_labels(tmp_path):
                                    "60", "-o", str(objs / "cup.usdc")])
     assert res.exit_code == 0, res.output
     (tmp_path / "mine.toml").write_text(PROTOCOL)
-    cfg = NewDataConfig(out=tmp_path / "out", objects=objs, protocol=str(tmp_path / "mine.toml"), frames_per_pair=3,
-                        table_top_fraction=0.0, background_names=("000000.png",), workers=1, progress=False,
-                        contact_sheet=False)
-    run = run_new_full(cfg)
+    cfg = RenderConfig(objects=objs, protocol=str(tmp_path / "mine.toml"), frames_per_pair=3,
+                       table_top_fraction=0.0, background_names=("000000.png",))
+    out = tmp_path / "out"
+    run = run_new_full(cfg, RunOptions(out=out, workers=1, progress=False, contact_sheet=False))
     folder = cache_folder(objs / "cup.usdc")
     assert any("grasps fitted" in n for n in run.inputs.notes), run.inputs.notes
     assert not run.result.failures and len(run.result.records) == 3
@@ -65,12 +67,12 @@ def test_own_container_gets_hand_held_frames_with_exact_labels(tmp_path):
         sd = trimesh.proximity.signed_distance(cup, np.asarray(mesh.vertices))
         assert (sd < grasp_fit.MAX_PENETRATION).mean() >= grasp_fit.MIN_SHARE_OK
     # exact labels: render --choc on the written root rebuilds the same label and affordance images
-    config = build_config(cfg.out, objs, tmp_path / "aff", protocol=str(tmp_path / "mine.toml"), files="none")
+    config = build_config(out, objs, tmp_path / "aff", protocol=str(tmp_path / "mine.toml"), files="none")
     again = run_choc(config, [r.index for r in run.result.records], workers=1, progress=False)
     assert not again.result.failures
     for mine, theirs in zip(run.result.records, again.result.records):
         for kind in ("label", "affordance"):
-            a = read_image(cfg.out / mine.files[kind], mode="label")
+            a = read_image(out / mine.files[kind], mode="label")
             b = read_image(tmp_path / "aff" / theirs.files[kind], mode="label")
             assert np.array_equal(a, b), (mine.index, kind)
     # cached by content: a second run refits nothing; an edited file gets a new folder

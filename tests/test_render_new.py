@@ -18,7 +18,9 @@ from chocaff.mesh.labelled import LabelledMesh
 from chocaff.mesh.library import generate
 from chocaff.choc.poses import camera_from_hand, camera_from_object, read_annotation
 from chocaff.render.labels import occlusion_ratio, subtraction_label
-from chocaff.render.new import NewDataConfig, depth_mm, run_new_full
+from chocaff.render.config import RenderConfig, RunOptions
+from chocaff.render.frame_files import depth_mm
+from chocaff.render.new import run_new_full
 
 OBJECT_IDS = (0, 1, 2, 4)  # box, nonstem, stem, box: training, validation, test_instances, validation
 
@@ -59,16 +61,16 @@ def build_assets(root: Path) -> tuple[Path, Path]:
 def generated(tmp_path_factory):
     root = tmp_path_factory.mktemp("newdata")
     lib, gdir = build_assets(root / "assets")
-    cfg = NewDataConfig(out=root / "out", seed=5, frames_per_pair=2, table_top_fraction=0.25, objects=lib, grasps=gdir,
-                        background_names=("000000.png", "000001.png", "000002.png"), workers=1, progress=False,
-                        contact_sheet=True, second_hand=False)  # the second arm: tests/test_clutter.py
-    run = run_new_full(cfg)
-    return cfg, run, lib, gdir
+    cfg = RenderConfig(seed=5, frames_per_pair=2, table_top_fraction=0.25, objects=lib, grasps=gdir,
+                       background_names=("000000.png", "000001.png", "000002.png"),
+                       second_hand=False)  # the second arm: tests/test_clutter.py
+    run = run_new_full(cfg, RunOptions(out=root / "out", workers=1, progress=False, contact_sheet=True))
+    return cfg, run, lib, gdir, root / "out"
+
 
 
 def test_choc_root_encodings_and_annotations(generated):
-    cfg, run, _, _ = generated
-    out = cfg.out
+    cfg, run, _, _, out = generated
     assert not run.result.failures
     assert len(run.result.records) == len(OBJECT_IDS) * 3 * 2
     modes = {r.extra["mode"] for r in run.result.records}
@@ -120,8 +122,7 @@ def test_subtraction_rule_agrees_with_zbuffer_except_where_the_arm_is_behind(gen
     from chocaff.mesh.usd_io import read_labelled_usd
     from renderers.label_renderer import LabelRenderer, RenderItem
 
-    cfg, run, lib, gdir = generated
-    out = cfg.out
+    cfg, run, lib, gdir, out = generated
     behind_total = 0
     with LabelRenderer(cfg.intrinsics) as lr:
         for r in run.result.records:
@@ -148,32 +149,33 @@ def test_subtraction_rule_agrees_with_zbuffer_except_where_the_arm_is_behind(gen
 def test_render_choc_on_the_generated_root_reproduces_the_labels(generated, tmp_path):
     from chocaff.render.choc import build_config, run_choc
 
-    cfg, run, lib, _ = generated
-    config = build_config(cfg.out, lib, tmp_path / "aff", protocol="default", files="none")
+    cfg, run, lib, _, out = generated
+    config = build_config(out, lib, tmp_path / "aff", protocol="default", files="none")
     again = run_choc(config, [r.index for r in run.result.records], workers=1, progress=False)
     assert not again.result.failures and len(again.result.records) == len(run.result.records)
     for mine, theirs in zip(run.result.records, again.result.records):
         assert (mine.index, mine.split) == (theirs.index, theirs.split)
         for kind in ("label", "affordance"):
-            a = read_image(cfg.out / mine.files[kind], mode="label")
+            a = read_image(out / mine.files[kind], mode="label")
             b = read_image(tmp_path / "aff" / theirs.files[kind], mode="label")
             assert np.array_equal(a, b), (mine.index, kind)
         assert theirs.qc_iou is None or theirs.qc_iou == 1.0
 
 
 def test_same_seed_same_bytes(generated, tmp_path):
-    cfg, run, _, _ = generated
+    cfg, run, _, _, out = generated
     from dataclasses import replace
 
-    again = run_new_full(replace(cfg, out=tmp_path / "again", limit=3, contact_sheet=False))
+    quiet = RunOptions(workers=1, progress=False, contact_sheet=False)
+    again = run_new_full(replace(cfg, limit=3), replace(quiet, out=tmp_path / "again"))
     assert [r.index for r in again.result.records] == ["000001", "000002", "000003"]
     for r in again.result.records:
         for kind in ("rgb", "mask", "depth", "amodal", "annotations"):
             assert frame_path(tmp_path / "again", kind, r.index).read_bytes() == \
-                frame_path(cfg.out, kind, r.index).read_bytes(), (r.index, kind)
-    run_new_full(replace(cfg, out=tmp_path / "other", limit=1, seed=6, contact_sheet=False))
+                frame_path(out, kind, r.index).read_bytes(), (r.index, kind)
+    run_new_full(replace(cfg, limit=1, seed=6), replace(quiet, out=tmp_path / "other"))
     assert frame_path(tmp_path / "other", "annotations", "000001").read_bytes() != \
-        frame_path(cfg.out, "annotations", "000001").read_bytes()
+        frame_path(out, "annotations", "000001").read_bytes()
 
 
 def test_pure_encodings():
@@ -238,14 +240,14 @@ def test_user_backgrounds_without_json(generated, tmp_path):
 
     from PIL import Image
 
-    cfg, _, _, _ = generated
+    cfg = generated[0]
     photos = tmp_path / "photos"
     photos.mkdir()
     rng = np.random.default_rng(0)
     for name in ("000000.png", "000001.jpg"):
         Image.fromarray(rng.integers(0, 255, (600, 1000, 3), dtype=np.uint8)).save(photos / name)
-    run = run_new_full(replace(cfg, out=tmp_path / "out", backgrounds=photos, background_names=None, limit=4,
-                               table_top_fraction=0.5, contact_sheet=False))
+    run = run_new_full(replace(cfg, backgrounds=photos, background_names=None, limit=4, table_top_fraction=0.5),
+                       RunOptions(out=tmp_path / "out", workers=1, progress=False, contact_sheet=False))
     assert not run.result.failures and len(run.result.records) == 4
     assert {r.background for r in run.result.records} == {"000000.png", "000001.jpg"}
     card = json.loads((tmp_path / "out" / "dataset.json").read_text())

@@ -8,8 +8,9 @@ import trimesh
 
 from chocaff.core.camera import Intrinsics
 from chocaff.scene.composite import Randomisation, alpha_composite, apply_randomisation, draw_randomisation
-from renderers.rgb_renderer import (RgbItem, RgbRenderer, draw_lighting, kelvin_to_rgb, material_params,
-                                    procedural_texture)
+from chocaff.scene.lighting import draw_flat_lighting as draw_lighting, kelvin_to_rgb
+from chocaff.scene.materials import material_params, procedural_texture, rgb_item
+from renderers.rgb_renderer import RgbRenderer
 
 K = Intrinsics(fx=300.0, fy=300.0, cx=80.0, cy=60.0, width=160, height=120)
 GLASS = {"kind": "glass", "base_color": [0.9, 0.95, 1.0], "opacity": 0.2, "roughness": 0.05}
@@ -34,8 +35,8 @@ def renderer():
 def test_glass_alpha_is_partial_and_compositing_matches_a_direct_render(renderer):
     plate = trimesh.creation.box(extents=[0.2, 0.15, 0.01])
     arm = trimesh.creation.box(extents=[0.06, 0.3, 0.05])
-    items = [RgbItem("glass-plate", plate, _at(-0.6), GLASS),
-             RgbItem("arm-bar", arm, _at(-0.8, x=0.1), skin_tone=(0.8, 0.6, 0.5))]
+    items = [rgb_item("glass-plate", plate, _at(-0.6), GLASS),
+             rgb_item("arm-bar", arm, _at(-0.8, x=0.1), skin_tone=(0.8, 0.6, 0.5))]
     light = draw_lighting(np.random.default_rng(1))
     rgba = renderer.render(items, light)
     a = rgba[:, :, 3]
@@ -56,8 +57,8 @@ def test_glass_alpha_is_partial_and_compositing_matches_a_direct_render(renderer
 def test_materials_textures_and_lights_are_deterministic(renderer):
     box = trimesh.creation.box(extents=[0.12, 0.12, 0.12])
     cup = trimesh.creation.annulus(r_min=0.03, r_max=0.035, height=0.08, sections=32)
-    tex_items = [RgbItem("card", box, _at(-0.5), CARD)]  # face-on: the window is one face
-    plain_items = [RgbItem("plain", box, _at(-0.5), {"kind": "plastic", "base_color": [0.6, 0.45, 0.3]})]
+    tex_items = [rgb_item("card", box, _at(-0.5), CARD)]  # face-on: the window is one face
+    plain_items = [rgb_item("plain", box, _at(-0.5), {"kind": "plastic", "base_color": [0.6, 0.45, 0.3]})]
     l1, l2 = draw_lighting(np.random.default_rng(3)), draw_lighting(np.random.default_rng(4))
     t1 = renderer.render(tex_items, l1)
     assert np.array_equal(t1, renderer.render(tex_items, l1))  # deterministic
@@ -65,7 +66,7 @@ def test_materials_textures_and_lights_are_deterministic(renderer):
     face = t1[45:75, 65:95, :3].astype(float)
     plain = renderer.render(plain_items, l1)[45:75, 65:95, :3].astype(float)
     assert face.std(axis=(0, 1)).mean() > 3 * plain.std(axis=(0, 1)).mean() + 1  # the stripes are there
-    ceramic = renderer.render([RgbItem("cup", cup, _at(-0.4) @ _rot_x(0.8), CERAMIC)], l1)
+    ceramic = renderer.render([rgb_item("cup", cup, _at(-0.4) @ _rot_x(0.8), CERAMIC)], l1)
     assert (ceramic[:, :, 3] == 255).sum() > 200
     red = ceramic[ceramic[:, :, 3] == 255][:, :3].astype(float).mean(axis=0)
     assert red[0] > red[1] + 40  # red glaze
@@ -164,7 +165,7 @@ def _half_plane(h: int, w: int, slope: float, offset: float, ss: int = 1) -> np.
 
 
 def test_feather_silhouette_recovers_edge_coverage_without_multisampling():
-    from renderers.rgb_renderer import feather_silhouette
+    from renderers.antialias import feather_silhouette
 
     h, w = 40, 120
     binary = _half_plane(h, w, 0.12, 12.3)  # a shallow edge: the worst staircase
@@ -199,7 +200,7 @@ def test_feather_silhouette_recovers_edge_coverage_without_multisampling():
 
 
 def test_feather_smooths_region_boundaries_inside_the_silhouette():
-    from renderers.rgb_renderer import feather_silhouette
+    from renderers.antialias import feather_silhouette
 
     fb = np.zeros((30, 30, 4), np.uint8)
     fb[5:25, 5:25] = [200, 0, 0, 255]
@@ -215,7 +216,7 @@ def test_feather_smooths_region_boundaries_inside_the_silhouette():
 def test_rgb_renderer_uses_a_single_sample_framebuffer_and_feathers_edges(renderer):
     box = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
     pose = _at(-0.5) @ _rot_y(0.4) @ _rot_x(0.3)
-    rgba = renderer.render([RgbItem("edge-box", box, pose, CERAMIC)], draw_lighting(np.random.default_rng(5)))
+    rgba = renderer.render([rgb_item("edge-box", box, pose, CERAMIC)], draw_lighting(np.random.default_rng(5)))
     inner = renderer._renderer._renderer
     assert inner._main_fb == inner._main_fb_ms  # no multisampled buffer, no resolve blit
     assert renderer._renderer.render(renderer._scene, flags=renderer._pyrender.RenderFlags.RGBA)[1] is None  # no depth
@@ -234,9 +235,9 @@ def test_closing_one_renderer_keeps_the_others_of_the_process_working():
     pose = _at(-0.5)
     lighting = draw_lighting(np.random.default_rng(1))
     rgb, labels = RgbRenderer(K), LabelRenderer(K)
-    first = rgb.render([RgbItem("b", box, pose, CERAMIC)], lighting)
+    first = rgb.render([rgb_item("b", box, pose, CERAMIC)], lighting)
     labels.close()
-    assert np.array_equal(rgb.render([RgbItem("b", box, pose, CERAMIC)], lighting), first)
+    assert np.array_equal(rgb.render([rgb_item("b", box, pose, CERAMIC)], lighting), first)
     labels = LabelRenderer(K)
     rgb.close()
     out = labels.render([RenderItem("b", box, pose, class_id=3)])
@@ -255,7 +256,7 @@ def test_a_closed_renderer_collected_later_leaves_the_next_ones_shadows_alone():
     box = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
     sun = Ibl(sh=np.zeros((9, 3)), atlas=None, specular=False,
               lights=(DirectionalLight((0.3, -0.6, -0.7), (2.0, 2.0, 2.0), shadows=True),))
-    items = [RgbItem("b", box, _at(-0.5), CERAMIC), RgbItem("c", box, _at(-0.7, x=0.05), CERAMIC)]
+    items = [rgb_item("b", box, _at(-0.5), CERAMIC), rgb_item("c", box, _at(-0.7, x=0.05), CERAMIC)]
     gc.disable()  # the old renderer must still be alive when the new one makes its shadow framebuffer
     try:
         old = RgbRenderer(K)
@@ -289,7 +290,9 @@ platform.select(sys.argv[1])
 import numpy as np, trimesh
 from chocaff.core.camera import Intrinsics
 from renderers.label_renderer import RenderItem, process_renderer
-from renderers.rgb_renderer import RgbItem, RgbRenderer, draw_lighting
+from chocaff.scene.lighting import draw_flat_lighting as draw_lighting
+from chocaff.scene.materials import rgb_item
+from renderers.rgb_renderer import RgbRenderer
 
 K = Intrinsics(fx=300.0, fy=300.0, cx=80.0, cy=60.0, width=160, height=120)
 box = trimesh.creation.box(extents=[0.1, 0.1, 0.1])
@@ -297,7 +300,7 @@ pose = np.eye(4); pose[2, 3] = -0.5
 labels = process_renderer(K)            # kept for the life of the process, as a render worker does
 rgb = RgbRenderer(K)
 assert (labels.render([RenderItem("b", box, pose, class_id=1)]).labels == 1).sum() > 100
-rgb.render([RgbItem("b", box, pose, {"kind": "ceramic"})], draw_lighting(np.random.default_rng(0)))
+rgb.render([rgb_item("b", box, pose, {"kind": "ceramic"})], draw_lighting(np.random.default_rng(0)))
 spare = RgbRenderer(K); spare.close(); del spare   # one closed early: its context object is collected now
 print("rendered", flush=True)
 """

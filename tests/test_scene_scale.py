@@ -126,13 +126,13 @@ def test_describe_refuses_a_cube_above_the_horizon():
 
 
 def test_room_frames_get_a_recorded_tablecloth_that_stays_background(tmp_path):
-    from chocaff.render.new import NewDataConfig, run_new_full
+    from chocaff.render.config import RenderConfig, RunOptions
+    from chocaff.render.new import run_new_full
 
     bg = sorted(p.name for p in BUNDLED.glob("*.jpg"))[0]
-    cfg = NewDataConfig(out=tmp_path / "d", backgrounds=BUNDLED, background_names=(bg,), object_ids=(0,),
-                        frames_per_pair=2, table_top_fraction=0.5, workers=1, progress=False, contact_sheet=False,
-                        protocol="choc_aff")
-    run = run_new_full(cfg)
+    cfg = RenderConfig(backgrounds=BUNDLED, background_names=(bg,), object_ids=(0,),
+                       frames_per_pair=2, table_top_fraction=0.5, protocol="choc_aff")
+    run = run_new_full(cfg, RunOptions(out=tmp_path / "d", workers=1, progress=False, contact_sheet=False))
     rows = [json.loads(line) for p in (tmp_path / "d").glob("*/manifest.jsonl") for line in p.read_text().splitlines()]
     assert len(rows) == 2 and not run.result.failures
     for r in rows:

@@ -17,7 +17,8 @@ import trimesh
 
 from chocaff.core.camera import Intrinsics
 from chocaff.core.images import read_image
-from chocaff.render.new import NewDataConfig, run_new_full
+from chocaff.render.config import RenderConfig, RunOptions
+from chocaff.render.new import run_new_full
 from chocaff.scene import skin as S
 from chocaff.scene.look import Look
 
@@ -78,7 +79,9 @@ def test_wrist_distance_and_sleeve_faces_follow_the_forearm():
 def test_rendered_sleeve_takes_the_cloth_colour_and_skin_the_skin_tone():
     """Under white light, the sleeve half of a cylinder seen side-on has the cloth's hue, the other half the
     skin's (a blue cloth and a light skin tone: their red/blue balance is opposite)."""
-    from renderers.rgb_renderer import Lighting, LightSpec, RgbItem, RgbRenderer
+    from chocaff.scene.materials import rgb_item
+    from renderers.rgb_renderer import RgbRenderer
+    from renderers.types import Lighting, LightSpec
 
     m = _arm_cylinder()
     d = S.wrist_distance(m.vertices, (1.0, 0.0, 0.0), 0.3)
@@ -91,7 +94,7 @@ def test_rendered_sleeve_takes_the_cloth_colour_and_skin_the_skin_tone():
     white = LightSpec((0.0, 0.0, -1.0), (1.0, 1.0, 1.0), 2.5)
     lighting = Lighting(white, LightSpec((0.3, -0.5, -0.8), (1.0, 1.0, 1.0), 0.8), 0.4, 6500.0)
     with RgbRenderer(SMALL) as r:
-        rgba = r.render([RgbItem("arm", m, pose, skin_tone=(0.5, 0.5, 0.5), appearance=look.arrays())], lighting)
+        rgba = r.render([rgb_item("arm", m, pose, skin_tone=(0.5, 0.5, 0.5), appearance=look.arrays())], lighting)
     rgb = rgba[:, :, :3].astype(np.float64)
     cover = rgba[:, :, 3] == 255
     u = np.arange(SMALL.width)[None, :].repeat(SMALL.height, 0)
@@ -104,17 +107,20 @@ def test_rendered_sleeve_takes_the_cloth_colour_and_skin_the_skin_tone():
     assert k_mean[0] > 1.2 * k_mean[2]  # skin: more red than blue
 
 
-def _config(out: Path, **kw) -> NewDataConfig:
-    return NewDataConfig(out=out, seed=5, frames_per_pair=2, table_top_fraction=0.0, object_ids=(1, 0, 3),
-                         intrinsics=SMALL, workers=1, progress=False, contact_sheet=False, limit=4, resume=False,
-                         randomise=False, tablecloth=False, distractors=False, second_hand=False,
-                         look=Look.from_options("environment", True, "none"), **kw)
+def _config(**kw) -> RenderConfig:
+    return RenderConfig(seed=5, frames_per_pair=2, table_top_fraction=0.0, object_ids=(1, 0, 3), intrinsics=SMALL,
+                        limit=4, randomise=False, tablecloth=False, distractors=False, second_hand=False,
+                        look=Look.from_options("environment", True, "none"), **kw)
+
+
+def _options(out: Path) -> RunOptions:
+    return RunOptions(out=out, workers=1, progress=False, contact_sheet=False, resume=False)
 
 
 @pytest.fixture(scope="module")
 def three_runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("skin")
-    runs = {name: run_new_full(_config(root / name, **kw))
+    runs = {name: run_new_full(_config(**kw), _options(root / name))
             for name, kw in (("sleeves", {}), ("bare", {"sleeves": False}), ("flat", {"arm_look": False}))}
     return root, runs
 

@@ -110,8 +110,7 @@ def register(app: typer.Typer) -> None:
             flags = ", ".join("--" + n.replace("_", "-") for n in wrong)
             mode = "new data (without --choc)" if choc is not None else "render --choc"
             raise ChocaffError(f"{flags} only appl{'y' if len(wrong) > 1 else 'ies'} to {mode}; remove {'them' if len(wrong) > 1 else 'it'}")
-        _check_options(out=out or Path(D.NEW_OUT), workers=workers, limit=limit, frames_per_pair=frames_per_pair,
-                       table_top_fraction=table_top_fraction)
+        _check_options(out=out or Path(D.NEW_OUT), workers=workers)
         if choc is None:
             code = _render_new(out=out or Path(D.NEW_OUT), protocol=protocol or D.NEW_PROTOCOL, seed=seed,
                                frames_per_pair=frames_per_pair, table_top_fraction=table_top_fraction,
@@ -136,20 +135,13 @@ def register(app: typer.Typer) -> None:
         raise typer.Exit(code)
 
 
-def _check_options(*, out: Path, workers: Optional[int], limit: Optional[int], frames_per_pair: int,
-                   table_top_fraction: float) -> None:
-    """Options checked before any input is read, each blamed by name (not by what it later breaks)."""
-    from chocaff.core.errors import ChocaffError
+def _check_options(*, out: Path, workers: Optional[int]) -> None:
+    """What both modes share, checked before any input is read and blamed by name (new data's own values are
+    checked when its RenderConfig is built)."""
     from chocaff.core.paths import check_output_dir
+    from chocaff.render.config import RunOptions
 
-    if workers is not None and workers < 1:
-        raise ChocaffError(f"--workers must be at least 1, got {workers}")
-    if limit is not None and limit < 1:
-        raise ChocaffError(f"--limit must be at least 1 (the number of planned frames to render), got {limit}")
-    if frames_per_pair < 1:
-        raise ChocaffError(f"--frames-per-pair must be at least 1, got {frames_per_pair}")
-    if not 0.0 <= table_top_fraction <= 1.0:
-        raise ChocaffError(f"--table-top-fraction must be within 0..1, got {table_top_fraction}")
+    RunOptions(out=out, workers=workers)
     check_output_dir(out, "--out")
 
 
@@ -195,42 +187,37 @@ def _render_new(*, out: Path, protocol: str, seed: int, frames_per_pair: int, ta
     """New mixed-reality data from containers, grasps and background photos (chocaff.render.new)."""
     from rich.console import Console
 
-    from chocaff.render import report
     from chocaff.core.camera import CHOC_INTRINSICS, read_intrinsics
-    from chocaff.core.errors import ChocaffError
-    from chocaff.render.new import NewDataConfig, run_new_full
+    from chocaff.render import report
+    from chocaff.render.config import RenderConfig, RunOptions
+    from chocaff.render.new import run_new_full
     from chocaff.scene.look import Look
     from renderers.platform import select
 
-    if not 0.0 <= max_clip < 1.0:
-        raise ChocaffError(f"--max-clip must be within 0..1, got {max_clip}")
-    if seed < 0:
-        raise ChocaffError(f"--seed must not be negative, got {seed}")
-    select(gl)
-    if renderer not in D.RENDERERS:
-        raise ChocaffError(f"--renderer must be one of {', '.join(D.RENDERERS)}, got {renderer!r}")
+    opts = dict(cycles or {})
+    threads = int(opts.pop("threads", 0) or 0)
+    options = RunOptions(out=out, workers=workers, resume=resume, progress=progress, executor=executor,
+                         ray_address=ray_address, strict=strict, cycles_threads=threads)
     cycles_options = None
     if renderer != "raster":
-        import os
-
         from chocaff.render.cycles import CyclesOptions
+
+        cycles_options = CyclesOptions(**opts)
+    # every value is checked here, once, before anything is read (RenderConfig.__post_init__)
+    config = RenderConfig(seed=seed, frames_per_pair=frames_per_pair, table_top_fraction=table_top_fraction,
+                          backgrounds=backgrounds, objects=objects, grasps=grasps, protocol=protocol, gl=gl,
+                          randomise=randomise, max_clip=max_clip, limit=limit,
+                          intrinsics=CHOC_INTRINSICS if camera is None else read_intrinsics(camera),
+                          renderer=renderer, cycles=cycles_options, tablecloth=tablecloth, distractors=distractors,
+                          sleeves=sleeves, distractor_labels=distractor_labels, second_hand=second_hand,
+                          look=Look.from_options(light, shadows, camera_effects))
+    select(gl)
+    if renderer != "raster":
         from renderers.cycles.client import require_blender_python
 
         require_blender_python()  # fail before any frame: `chocaff setup-cycles` builds it
-        opts = dict(cycles or {})
-        if not opts.get("threads"):  # share the cores between the Blender processes; Ray actors take one CPU
-            opts["threads"] = 1 if executor == "ray" else max(1, (os.cpu_count() or 1) // max(1, workers or os.cpu_count() or 1))
-        cycles_options = CyclesOptions(**opts)
-    config = NewDataConfig(out=out, seed=seed, frames_per_pair=frames_per_pair, table_top_fraction=table_top_fraction,
-                           backgrounds=backgrounds, objects=objects, grasps=grasps, protocol=protocol,
-                           workers=workers, gl=gl, randomise=randomise, max_clip=max_clip,
-                           intrinsics=CHOC_INTRINSICS if camera is None else read_intrinsics(camera), limit=limit,
-                           resume=resume, progress=progress, executor=executor, ray_address=ray_address, strict=strict,
-                           renderer=renderer, cycles=cycles_options, tablecloth=tablecloth, distractors=distractors,
-                           sleeves=sleeves, distractor_labels=distractor_labels, second_hand=second_hand,
-                           look=Look.from_options(light, shadows, camera_effects))
     console = Console()
-    run = run_new_full(config)
+    run = run_new_full(config, options)
     done_now = len(run.result.records) - run.result.skipped + len(run.result.failures)
     report.print_summary(run.summary, seconds=run.result.seconds, frames_done=done_now, console=console)
     if run.result.skipped:

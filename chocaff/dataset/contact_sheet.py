@@ -172,15 +172,17 @@ def render_contact_sheet(
     predict: "Callable[[object, np.ndarray], np.ndarray] | None" = None,
     records: Sequence | None = None,
     title: str | None = None,
+    dataset=None,
 ) -> np.ndarray:
     """A contact sheet of dataset `root`: rgb with the label overlaid, captioned with split, index and object id.
 
     predict(record, rgb) -> (H,W) uint8 labels adds a second tile per frame (the
-    prediction overlay, captioned "prediction"); `records` picks the frames explicitly.
+    prediction overlay, captioned "prediction"); `records` picks the frames explicitly; `dataset` (a
+    chocaff.dataset.reader.Dataset) is the dataset already open (a render's rows in memory).
     """
     from chocaff.dataset.reader import open_dataset
 
-    ds = open_dataset(root, allow_incomplete=True)  # a sheet of a partial run is still useful
+    ds = dataset if dataset is not None else open_dataset(root, allow_incomplete=True)  # a partial run's too
     chosen = list(records) if records is not None else pick_frames(ds, split=split, n=n, seed=seed)
     tiles = []
     for r in chosen:

@@ -59,6 +59,14 @@ class Dataset:
     def __repr__(self) -> str:
         return f"Dataset({str(self.root)!r}, splits={self.splits})"
 
+    @classmethod
+    def of_records(cls, root: "str | Path", splits: "tuple[str, ...]", records) -> "Dataset":
+        """The dataset a run just wrote, from the rows it holds in memory (no card or manifest read)."""
+        ds = cls(root, {"splits": list(splits)})
+        for s in ds.splits:
+            ds._records[s] = sorted((r for r in records if r.split == s), key=lambda r: r.index)
+        return ds
+
     def records(self, split: str) -> list[FrameRecord]:
         if split not in self.splits:
             raise ChocaffError(f"no split {split!r} (the card lists {', '.join(self.splits) or 'none'})", self.root / "dataset.json")

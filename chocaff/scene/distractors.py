@@ -34,7 +34,7 @@ import numpy as np
 
 from chocaff.core.camera import Intrinsics
 
-#: Texture patterns a tablecloth may have (renderers.rgb_renderer.procedural_texture).
+#: Texture patterns a tablecloth may have (chocaff.scene.materials.procedural_texture).
 CLOTH_PATTERNS = ("checker", "stripes", "dots", "plain", "label")
 #: Distinct noise fields (and stripe periods, checker and dot counts) a cloth texture is made from, tablecloth
 #: and sleeve alike: its texture seed is the drawn seed mod this, so frames reuse a few cached texture layers
@@ -126,7 +126,7 @@ def cloth_texture(pattern: str, seed: int, colours, size: int, band: int = 0) ->
     """(size, size, 3) uint8 cloth of a drawn pattern and seed, tablecloth and sleeve alike: "plain" is the fibre
     noise, the weave is variant seed mod CLOTH_VARIANTS; `band` > 0 picks another set of variants for a second
     texture of the same draw (a sleeve's cuff)."""
-    from renderers.rgb_renderer import procedural_texture
+    from chocaff.scene.materials import procedural_texture
 
     variant = seed % CLOTH_VARIANTS + band * CLOTH_VARIANTS
     return procedural_texture("cardboard" if pattern == "plain" else pattern, variant, colours, size=size)
@@ -482,3 +482,20 @@ def place_clutter(rng: np.random.Generator, keep_out_world: np.ndarray, k: Intri
 def distractor_mesh_cached(d: DistractorDraw):
     """The (shared, cached) mesh of a distractor's kind and size."""
     return _shape(d.kind, d.size_m)[0]
+
+
+def clutter_json(draws, labels_mode: str) -> dict:
+    """A frame's clutter draws for its manifest row: `distractors` (everyday objects), `distractor_containers`
+    (with `distractor_labels`, how they are labelled) and `second_hand`; each key only when drawn."""
+    everyday = [d.to_json() for d in draws if not isinstance(d, (ContainerDraw, SecondHandDraw))]
+    containers = [d.to_json() for d in draws if isinstance(d, ContainerDraw)]
+    hands = [d.to_json() for d in draws if isinstance(d, SecondHandDraw)]
+    out: dict = {}
+    if everyday:
+        out["distractors"] = everyday
+    if containers:
+        out["distractor_containers"] = containers
+        out["distractor_labels"] = labels_mode
+    if hands:
+        out["second_hand"] = hands[0]
+    return out

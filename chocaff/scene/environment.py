@@ -27,15 +27,16 @@ from typing import Sequence
 import numpy as np
 
 from chocaff.core.errors import ChocaffError
-from chocaff.scene.description import srgb_to_linear
+from chocaff.core.colour import LUMA, srgb_to_linear
 
 HDRI_FOLDER = "hdri"
 HDRI_SCENES = ("indoor", "outdoor")
 #: Size of the equirectangular map the lighting maths works on (the HDRIs are 512x256 or 1024x512).
 LIGHTING_SIZE = (128, 64)
+#: Size of the map a path tracer samples (Cycles): the importance map is 256 wide, reflections want a little more.
+PATH_TRACER_SIZE = (512, 256)
 #: Half-float HDRIs clip the sun; anything above this is treated as this bright.
 MAX_RADIANCE = 30000.0
-LUMA = np.array([0.2126, 0.7152, 0.0722])
 
 
 # --------------------------------------------------------------------------- the bundled HDRIs
@@ -134,6 +135,35 @@ def photo_environment(photo: np.ndarray, size: tuple[int, int] = LIGHTING_SIZE, 
     return np.ascontiguousarray(np.concatenate([back[:, w // 4:], small, back[:, : w // 4]], axis=1), np.float32)
 
 
+def map_without_sun(env: np.ndarray, direction: np.ndarray, colour: np.ndarray) -> np.ndarray:
+    """A copy of an equirectangular map (its own frame) with a sun's light taken out where it comes from (pure).
+
+    The raster path removes a frame's sun from the map's spherical harmonics and draws it as a directional light;
+    a path tracer needs the same split in the image itself: radiance is taken away in a soft cone round the
+    sun's `direction` (where the light travels from, map frame), in proportion to the radiance there, until the
+    irradiance it gave along `direction` equals `colour` (linear RGB, map units, per channel). The cone widens
+    (up to a hemisphere) until the map holds enough light there, so no pixel goes below zero."""
+    from renderers.ibl import directions, solid_angles
+
+    env = np.asarray(env, np.float32)
+    h, w = env.shape[:2]
+    d = np.asarray(direction, np.float64)
+    d = d / max(float(np.linalg.norm(d)), 1e-12)
+    cos = directions(h, w) @ d
+    sa = solid_angles(h, w)[:, :, None]
+    target = np.maximum(np.asarray(colour, np.float64), 0.0)
+    out = env.astype(np.float64)
+    for half_deg in (10.0, 20.0, 35.0, 50.0, 70.0, 90.0):
+        c0 = math.cos(math.radians(half_deg))
+        weight = np.clip((cos - c0) / max(1.0 - c0, 1e-6), 0.0, 1.0)[:, :, None]
+        given = (env * weight * np.clip(cos, 0.0, None)[:, :, None] * sa).reshape(-1, 3).sum(axis=0)
+        if np.all(given >= target - 1e-9) or half_deg == 90.0:
+            k = np.where(given > 1e-12, np.minimum(target / np.maximum(given, 1e-12), 1.0), 0.0)
+            out = env * (1.0 - weight * k[None, None, :])
+            break
+    return np.ascontiguousarray(np.maximum(out, 0.0), dtype=np.float32)
+
+
 # --------------------------------------------------------------------------- the per-frame description
 
 
@@ -212,6 +242,7 @@ class EnvironmentCache:
     def __init__(self, hdris: Sequence[Hdri] | None = None) -> None:
         self._hdris = tuple(hdris) if hdris is not None else None
         self._maps: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+        self._images: dict[str, np.ndarray] = {}
 
     @property
     def hdris(self) -> tuple[Hdri, ...]:
@@ -229,6 +260,26 @@ class EnvironmentCache:
 
             env = cv2.resize(load(), LIGHTING_SIZE, interpolation=cv2.INTER_AREA)
             got = self._maps[key] = (project_sh(env), prefilter_atlas(env))
+        return got
+
+    def map_image(self, lighting: "FrameLighting", photo: np.ndarray | None, size: tuple[int, int] = PATH_TRACER_SIZE
+                  ) -> np.ndarray:
+        """(H, W, 3) float32 equirectangular map of a frame's light at `size` (the HDRI area-resampled, or the
+        photo wrapped round), cached per map: what a path tracer samples."""
+        import cv2
+
+        key = f"{lighting.source}:{lighting.name}:{size[0]}x{size[1]}"
+        got = self._images.get(key)
+        if got is None:
+            if lighting.source == "photo":
+                if photo is None:
+                    raise ValueError("a photo-lit frame needs its photo")
+                env = photo_environment(photo)
+            else:
+                env = next(h for h in self.hdris if h.name == lighting.name).read()
+            interp = cv2.INTER_AREA if env.shape[1] > size[0] else cv2.INTER_LINEAR
+            got = self._images[key] = cv2.resize(env, size, interpolation=interp)
+            got.setflags(write=False)
         return got
 
     def frame_data(self, lighting: FrameLighting, photo: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -256,9 +307,9 @@ class EnvironmentCache:
                    atlas_key=key)
 
 
-def draw_lighting(rng: np.random.Generator, *, background_name: str, photo: np.ndarray, pitch_deg: float,
-                  scene: str | None, cache: EnvironmentCache,
-                  config: EnvironmentConfig = EnvironmentConfig()) -> FrameLighting:
+def draw_environment_lighting(rng: np.random.Generator, *, background_name: str, photo: np.ndarray, pitch_deg: float,
+                              scene: str | None, cache: EnvironmentCache,
+                              config: EnvironmentConfig = EnvironmentConfig()) -> FrameLighting:
     """One frame's light. The draw order is fixed (source, HDRI, yaw, exposure, sun share, extra light), so
     it depends only on the generator state; every draw is in `params` and so in the manifest."""
     from renderers.ibl import dominant_light, irradiance

@@ -158,6 +158,18 @@ def sun_shadow_strength(ibl, plane: Plane) -> tuple[float, np.ndarray | None]:
     return best_e / (best_e + max(rest, 0.0)), np.asarray(best.direction, np.float64)
 
 
+#: Angular half-size (radians) of the shadow-casting light: a sun carrying all the plane's light is sharp
+#: (about 3 degrees), the dominant lobe of a diffuse environment wide. Linear in the sun's share between.
+PENUMBRA_HALF_ANGLE = (0.05, 0.25)
+
+
+def sun_half_angle(strength: float) -> float:
+    """The angular half-size (radians) of a frame's sun from its share of the plane's light (pure): every
+    backend draws the sun this size (the raster path's plane-shadow blur, Cycles' sun lamp)."""
+    sharp, wide = PENUMBRA_HALF_ANGLE
+    return sharp + (wide - sharp) * (1.0 - float(np.clip(strength, 0.0, 1.0)))
+
+
 @dataclass(frozen=True)
 class LightView:
     """The occluders seen from a light: `mask` (h, w) uint8 (1 = occluder, row 0 at the top) of an

@@ -32,8 +32,8 @@ from typing import Any
 
 import numpy as np
 
-#: Stream tag of the frame's skin generator (any constant unlike the runner's own SeedSequence entries).
-SKIN_STREAM = 0x5C1A
+from chocaff.core.colour import srgb_to_linear
+
 #: Skin tones (sRGB 0..1) from very light to very dark, as photographed forearms under room light;
 #: a frame's tone is a random point on this polyline (plus a little hue jitter), light and dark alike.
 SKIN_TONES_SRGB = ((0.90, 0.74, 0.64), (0.84, 0.65, 0.53), (0.76, 0.56, 0.43), (0.65, 0.45, 0.32),
@@ -56,13 +56,10 @@ GROUP_SKIN, GROUP_SLEEVE, GROUP_CUFF = 0, 1, 2
 
 
 def skin_rng(seed: int, index: "str | int") -> np.random.Generator:
-    """The frame's skin generator: a function of (run seed, frame index) only, apart from the main one."""
-    return np.random.default_rng(np.random.SeedSequence([int(seed), int(index), SKIN_STREAM]))
+    """The frame's skin generator (`chocaff.scene.streams`): a function of (run seed, frame index) only."""
+    from chocaff.scene.streams import stream
 
-
-def srgb_to_linear(c: np.ndarray) -> np.ndarray:
-    c = np.asarray(c, np.float64)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    return stream(seed, index, "skin")
 
 
 @dataclass(frozen=True)
@@ -271,7 +268,7 @@ def arm_look(geom: ArmGeometry, draw: SkinDraw) -> ArmLook:
 
     f = geom.faces
     rng = np.random.default_rng(draw.seed)
-    base = srgb_to_linear(draw.tone_srgb)
+    base = srgb_to_linear(draw.tone_srgb, np.float64)
     blotch = (0.5 * plane_wave_noise(geom.waves, rng, 0.05) + 0.35 * plane_wave_noise(geom.waves, rng, 0.025)
               + 0.3 * plane_wave_noise(geom.waves, rng, 0.014))
     red = plane_wave_noise(geom.waves, rng, 0.04)

@@ -27,7 +27,7 @@ from renderers.errors import RendererError
 #: The pinned Blender build: Cycles output is bit-identical only for the same build (and CPU type).
 BPY_REQUIREMENTS = ("bpy==5.0.1", "OpenEXR==3.5.3")
 WORKER_SCRIPT = Path(__file__).with_name("worker.py")
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 
 
 def default_env_dir() -> Path:
@@ -64,14 +64,16 @@ def require_blender_python() -> Path:
 
 def write_scene(frame_dir: "str | Path", spec: Mapping[str, Any], arrays: Mapping[str, np.ndarray],
                 images: Mapping[str, np.ndarray]) -> Path:
-    """One request folder: scene.json, meshes.npz (spec["meshes"]) and sRGB uint8 RGB images as PNG."""
+    """One request folder: scene.json, meshes.npz (spec["meshes"]) and the images: sRGB uint8 RGB as PNG,
+    linear float RGB (an environment map, named *.hdr) as Radiance HDR."""
     import cv2
 
     frame_dir = Path(frame_dir)
     frame_dir.mkdir(parents=True, exist_ok=True)
     np.savez(frame_dir / spec["meshes"], **arrays)
     for name, img in images.items():
-        if not cv2.imwrite(str(frame_dir / name), np.ascontiguousarray(np.asarray(img, np.uint8)[:, :, ::-1])):
+        dtype = np.float32 if name.endswith(".hdr") else np.uint8
+        if not cv2.imwrite(str(frame_dir / name), np.ascontiguousarray(np.asarray(img, dtype)[:, :, ::-1])):
             raise RendererError("cannot write an image for the Blender worker", frame_dir / name)
     (frame_dir / "scene.json").write_text(json.dumps(spec, sort_keys=True))
     return frame_dir

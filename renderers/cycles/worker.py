@@ -33,7 +33,7 @@ import traceback
 
 import numpy as np
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 
 
 # --------------------------------------------------------------------------- camera
@@ -149,7 +149,9 @@ def _principled(bpy, name: str, m: dict, base_dir: str):
 
 def _world(bpy, scene, spec: dict, base_dir: str) -> None:
     """World shader: the photo for camera rays and for rays that only passed through glass (so glass refracts
-    the photo, taken as infinitely far: its window coordinates); the environment for every other ray."""
+    the photo, taken as infinitely far: its window coordinates); the environment for every other ray: an
+    equirectangular image (a camera-frame ray turned by the 3x3 `matrix` into the image's frame, z up), times
+    `tint` x `strength`, or a uniform `colour` x `strength`."""
     world = bpy.data.worlds.new("world")
     scene.world = world
     world.use_nodes = True
@@ -161,16 +163,22 @@ def _world(bpy, scene, spec: dict, base_dir: str) -> None:
     if env.get("image"):
         coord = nodes.new("ShaderNodeTexCoord")
         mapping = nodes.new("ShaderNodeMapping")
-        mapping.inputs["Rotation"].default_value = _env_rotation(env.get("up", (0.0, 1.0, 0.0)),
-                                                                 float(env.get("rotation_deg", 0.0)))
+        mapping.vector_type = "VECTOR"
+        mapping.inputs["Rotation"].default_value = _mathutils().Matrix(env["matrix"]).to_euler("XYZ")
         tex = nodes.new("ShaderNodeTexEnvironment")
         tex.image = bpy.data.images.load(os.path.join(base_dir, env["image"]), check_existing=False)
         links.new(coord.outputs["Generated"], mapping.inputs["Vector"])
         links.new(mapping.outputs["Vector"], tex.inputs["Vector"])
-        links.new(tex.outputs["Color"], bg.inputs["Color"])
+        tint = nodes.new("ShaderNodeMix")
+        tint.data_type = "RGBA"
+        tint.blend_type = "MULTIPLY"
+        tint.inputs["Factor"].default_value = 1.0
+        tint.inputs["B"].default_value = (*[float(c) for c in env.get("tint", (1.0, 1.0, 1.0))[:3]], 1.0)
+        links.new(tex.outputs["Color"], tint.inputs["A"])
+        links.new(tint.outputs["Result"], bg.inputs["Color"])
     else:
         bg.inputs["Color"].default_value = (*[float(c) for c in env.get("colour", (0.5, 0.5, 0.5))[:3]], 1.0)
-    bg.inputs["Strength"].default_value = float(env.get("intensity", 1.0))
+    bg.inputs["Strength"].default_value = float(env.get("strength", 1.0))
     # importance-sample an environment image (at a modest map size); a uniform colour needs no map
     world.cycles.sampling_method = "MANUAL" if env.get("image") else "NONE"
     world.cycles.sample_map_resolution = 256
@@ -195,14 +203,6 @@ def _world(bpy, scene, spec: dict, base_dir: str) -> None:
     links.new(bg.outputs["Background"], mix.inputs[1])
     links.new(shown.outputs["Background"], mix.inputs[2])
     links.new(mix.outputs["Shader"], out.inputs["Surface"])
-
-
-def _env_rotation(up, rotation_deg: float):
-    """Euler XYZ angles turning a camera-frame ray direction into the equirectangular image's frame: the scene's
-    `up` (the support plane's normal, camera frame) onto the image's +z (its zenith), then `rotation_deg` about it."""
-    mu = _mathutils()
-    q = mu.Quaternion((0.0, 0.0, 1.0), math.radians(rotation_deg)) @ mu.Vector(up).rotation_difference((0, 0, 1))
-    return tuple(q.to_euler("XYZ"))
 
 
 def _photo_uv(nodes, links, cam: dict):
@@ -236,6 +236,8 @@ def _sun(bpy, scene, i: int, light: dict) -> None:
     data.energy = float(light["strength"])
     data.color = [float(c) for c in light["colour"][:3]]
     data.angle = math.radians(float(light.get("angle_deg", 3.0)))  # soft shadows
+    if not light.get("shadows", True):
+        data.use_shadow = False
     obj = bpy.data.objects.new(f"sun{i}", data)
     obj.matrix_world = _mathutils().Matrix(_pose_along(np.asarray(light["direction"], float)).tolist())
     scene.collection.objects.link(obj)
@@ -271,6 +273,11 @@ def _plane_object(bpy, spec: dict):
     faces = np.array([[0, 1, 2], [0, 2, 3]])
     obj = _mesh_object(bpy, "support_plane", verts, faces, None, False)
     obj.is_shadow_catcher = True
+    # it catches shadows for the photo and nothing else: no light bounces off it onto the meshes and it hides
+    # none of the environment from them (the photo's table is not the map's ground; the raster path and Cycles
+    # light the meshes with the same environment)
+    obj.visible_diffuse = obj.visible_glossy = obj.visible_transmission = False
+    obj.visible_volume_scatter = obj.visible_shadow = False
     return obj
 
 

@@ -306,13 +306,18 @@ float shadow_calc(mat4 light_matrix, sampler2D shadow_map, float nl)
     vec3 light_coords = proj_coords.xyz / proj_coords.w;
     light_coords = light_coords * 0.5 + 0.5;
     float current_depth = light_coords.z;
-    float bias = max(0.001 * (1.0 - nl), 0.0001) / proj_coords.w;
+    // chocaff: a slope-scaled bias of two shadow-map texels (pyrender's constant one left acne, a moire of
+    // self-shadow, on every lit surface): pyrender's light camera is orthographic, xmag = the scene's scale,
+    // depth range 9.99 x that scale, so one texel of slope tan(theta) is (2 / 9.99) / size * tan(theta) in depth
+    float tan_theta = sqrt(max(1.0 - nl * nl, 0.0)) / max(nl, 0.05);
+    float texel = 0.2002 / float(textureSize(shadow_map, 0).x);
+    float bias = clamp(2.0 * texel * tan_theta, 0.5 * texel, 40.0 * texel) / proj_coords.w;
     float compare = (current_depth - bias);
     // chocaff: one bilinear percentage-closer look-up (4 taps) instead of pyrender's 3x3 of them (36 taps):
     // on a CPU rasteriser the 36 taps per fragment cost more than the rest of the frame's shading
     float shadow = texture2DShadowLerp(shadow_map, textureSize(shadow_map, 0), light_coords.xy, compare);
-    if (light_coords.z > 1.0) {
-        shadow = 0.0;
+    if (light_coords.z > 1.0 || any(lessThan(light_coords.xy, vec2(0.0))) || any(greaterThan(light_coords.xy, vec2(1.0)))) {
+        shadow = 0.0;  // chocaff: outside the (focused) shadow map nothing is known to block the light
     }
     return shadow;
 }
@@ -393,6 +398,10 @@ void main()
     vec4 base_color = material.base_color_factor;
 #ifdef HAS_BASE_COLOR_TEX
     base_color = base_color * srgb_to_linear(texture(material.base_color_texture, uv_0));
+#endif
+#ifdef COLOR_0_LOC
+    // chocaff: the vertex colour is part of the albedo (glTF's COLOR_0), so the specular lobe stays untinted
+    base_color *= color_multiplier;
 #endif
 
     // Compute specular and diffuse colors
@@ -521,15 +530,8 @@ void main()
 #endif
     color.xyz += emissive * material.emissive_factor;
 
-#ifdef COLOR_0_LOC
-    color *= color_multiplier;
-#endif
-
-    if (ibl_on == 0) {
-        frag_color = clamp(vec4(pow(color.xyz, vec3(1.0/2.2)), color.a * base_color.a), 0.0, 1.0);
-    } else {  // chocaff: the sRGB curve the photos are encoded with
-        frag_color = clamp(vec4(linear_to_srgb(color.xyz), color.a * base_color.a), 0.0, 1.0);
-    }
+    // chocaff: the sRGB curve the photos are encoded with (and Cycles' output), flat light or environment
+    frag_color = clamp(vec4(linear_to_srgb(color.xyz), color.a * base_color.a), 0.0, 1.0);
 
 #else
     // TODO GLOSSY MATERIAL BRDF

@@ -1,0 +1,180 @@
+"""Surfaces: the USD material dict of a mesh -> what a renderer draws (colour, roughness, texture, UVs).
+
+Why here and not in a renderer: both RGB backends (the raster renderer and Cycles) must draw the same
+surface for the same mesh, and a procedural texture is a (seeded) drawing decision of chocaff's, not of
+a renderer's. `surface_of` resolves a material once (per-kind limits, the procedural texture and the box
+UVs it needs); `renderers.rgb_renderer` draws the resulting `renderers.types.Surface`, and
+`chocaff.render.cycles` maps the same record to a Principled BSDF.
+
+Materials (`chocaff.mesh.usd_io`): glass is a blended, nearly clear, glossy surface; cardboard gets a
+procedural texture from `texture.pattern/seed/colors` on box-projected UVs; ceramic is glazed (low
+roughness); plastic and metal follow their roughness/metallic values. The arm is skin: one flat tone
+(`skin_surface`), or a per-frame look drawn by `chocaff.scene.skin`.
+"""
+
+from __future__ import annotations
+
+import functools
+import zlib
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+import trimesh
+
+from renderers.types import Surface
+
+TEXTURE_SIZE = 256
+TEXTURE_TILE_M = 0.12  # one texture repeat per this many metres on a box face
+
+#: Material defaults and per-kind limits (`material_params`).
+DEFAULT_BASE_COLOUR = (0.8, 0.8, 0.8)
+DEFAULT_ROUGHNESS = 0.5
+#: Clear glass reads as almost invisible without refraction: its opacity is scaled and kept in a band.
+GLASS_OPACITY_SCALE = 1.5
+GLASS_OPACITY_RANGE = (0.18, 0.4)
+GLASS_OPAQUE_DEFAULT = 0.25  # glass whose material says opacity 1
+GLASS_MAX_ROUGHNESS = 0.1
+CERAMIC_MAX_ROUGHNESS = 0.3  # glazed
+CARDBOARD_MIN_ROUGHNESS = 0.8
+METAL_MIN_METALLIC = 0.8
+SKIN_ROUGHNESS = 0.65
+
+
+def material_params(material: Mapping[str, Any] | None) -> dict:
+    """The USD material dict -> PBR parameters with the per-kind limits (pure)."""
+    material = material or {}
+    kind = str(material.get("kind", "plastic")).lower()
+    base = [float(c) for c in material.get("base_color", list(DEFAULT_BASE_COLOUR))][:3]
+    rough = float(material.get("roughness", DEFAULT_ROUGHNESS))
+    metal = float(material.get("metallic", 0.0))
+    opacity = float(material.get("opacity", 1.0))
+    if kind == "glass":
+        opacity = (float(np.clip(GLASS_OPACITY_SCALE * opacity, *GLASS_OPACITY_RANGE)) if opacity < 1.0
+                   else GLASS_OPAQUE_DEFAULT)
+        return {"kind": kind, "base": base, "alpha": opacity, "roughness": min(rough, GLASS_MAX_ROUGHNESS),
+                "metallic": 0.0, "blend": True}
+    if kind == "ceramic":
+        rough = min(rough, CERAMIC_MAX_ROUGHNESS)
+    elif kind == "cardboard":
+        rough = max(rough, CARDBOARD_MIN_ROUGHNESS)
+    elif kind == "metal":
+        metal = max(metal, METAL_MIN_METALLIC)
+    return {"kind": kind, "base": base, "alpha": 1.0, "roughness": rough, "metallic": metal, "blend": opacity < 1.0}
+
+
+@functools.lru_cache(maxsize=256)
+def _texture_layers(pattern: str, seed: int, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The colour-free part of a procedural texture: (size, size) shade (fibre and blotch noise, mean 1) and
+    the colour index of each texel (0 base, 1 second, 2 third colour). Cached (read-only arrays): the two
+    wrap-around Gaussian filters are most of a texture's cost, and frames reuse a few seeds with new colours."""
+    from scipy.ndimage import gaussian_filter  # mode="wrap": the texture tiles without seams
+
+    rng = np.random.default_rng(int(seed))
+    yy, xx = np.mgrid[0:size, 0:size] / size
+    # base: low-frequency blotches + fibres, the look of corrugated card
+    blotch = gaussian_filter(rng.normal(0.0, 1.0, (size, size)), sigma=size / 16, mode="wrap")
+    blotch /= max(blotch.std(), 1e-9)
+    fibres = gaussian_filter(rng.normal(0.0, 1.0, (size, size)), sigma=(0.6, 6.0), mode="wrap")
+    shade = 1.0 + 0.05 * blotch + 0.08 * fibres / max(fibres.std(), 1e-9)
+    index = np.zeros((size, size), np.uint8)
+    p = (pattern or "").lower()
+    if p == "stripes":
+        period = rng.uniform(0.12, 0.3)
+        index[((yy + 0.3 * xx) / period) % 1.0 >= 0.5] = 1
+    elif p == "checker":
+        n = int(rng.integers(3, 7))
+        index[((np.floor(xx * n) + np.floor(yy * n)) % 2) != 0] = 1
+    elif p == "dots":
+        n = int(rng.integers(4, 8))
+        fx, fy = (xx * n) % 1.0 - 0.5, (yy * n) % 1.0 - 0.5
+        index[fx * fx + fy * fy < rng.uniform(0.04, 0.1)] = 1
+    elif p == "label":
+        lo = rng.uniform(0.25, 0.45)
+        band = (yy > lo) & (yy < lo + rng.uniform(0.2, 0.35))
+        index[band] = 2
+        index[band & (((xx * 23.0) % 1.0) < 0.55) & (np.abs(yy - lo - 0.1) < 0.03)] = 1
+    shade.setflags(write=False)
+    index.setflags(write=False)
+    return shade, index
+
+
+def procedural_texture(pattern: str, seed: int, colors: Sequence[Sequence[float]], size: int = TEXTURE_SIZE) -> np.ndarray:
+    """(size, size, 3) uint8 texture. Patterns: stripes, checker, dots, label (a printed band),
+    anything else: cardboard fibre noise. Colours are 0..1 RGB; the first is the base (the second defaults to
+    a darker, the third to a lighter base)."""
+    cols = np.asarray(colors if len(colors) else [[0.62, 0.47, 0.30]], dtype=np.float64).reshape(-1, 3)
+    c0 = cols[0]
+    c1 = cols[1] if len(cols) > 1 else np.clip(c0 * 0.7, 0, 1)
+    c2 = cols[2] if len(cols) > 2 else np.clip(c0 * 1.15, 0, 1)
+    shade, index = _texture_layers(str(pattern or ""), int(seed), int(size))
+    img = np.stack([c0, c1, c2])[index] * shade[:, :, None]
+    return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
+
+
+def box_projected_uv(mesh: trimesh.Trimesh, tile_m: float = TEXTURE_TILE_M) -> trimesh.Trimesh:
+    """Unmerged copy of `mesh` with per-face planar UVs along each face's dominant axis (no seams to hide
+    on flat box faces; continuous scale in metres)."""
+    m = mesh.copy()
+    m.unmerge_vertices()
+    normals = m.face_normals
+    axis = np.abs(normals).argmax(axis=1)
+    uv = np.zeros((len(m.vertices), 2))
+    pairs = {0: (1, 2), 1: (0, 2), 2: (0, 1)}
+    faces = m.faces
+    for ax, (i, j) in pairs.items():
+        sel = faces[axis == ax].ravel()
+        uv[sel, 0] = m.vertices[sel, i] / tile_m
+        uv[sel, 1] = m.vertices[sel, j] / tile_m
+    m.visual = trimesh.visual.TextureVisuals(uv=uv)
+    return m
+
+
+def surface_of(key: str, mesh: trimesh.Trimesh, material: Mapping[str, Any] | None
+               ) -> tuple[trimesh.Trimesh, Surface]:
+    """(the mesh to draw, its Surface) for a USD material dict (pure). A textured material returns an
+    unmerged copy with box-projected UVs and the procedural texture (seeded by the material, else by `key`)."""
+    p = material_params(material)
+    tex = (material or {}).get("texture")
+    texture = None
+    if isinstance(tex, dict):
+        seed = int(tex.get("seed", zlib.crc32(key.encode())))
+        texture = procedural_texture(str(tex.get("pattern", "cardboard")), seed, tex.get("colors") or [p["base"]])
+        mesh = box_projected_uv(mesh)
+    smooth = texture is None and p["kind"] != "cardboard"
+    base = (1.0, 1.0, 1.0) if texture is not None else tuple(float(c) for c in p["base"])
+    return mesh, Surface(kind=p["kind"], base_colour=base, alpha=float(p["alpha"]), roughness=float(p["roughness"]),
+                         metallic=float(p["metallic"]), blend=bool(p["blend"]), smooth=smooth, texture=texture,
+                         ior=float((material or {}).get("ior", 1.5)),
+                         tint=tuple(float(c) for c in p["base"]))
+
+
+def skin_surface(tone: Sequence[float]) -> Surface:
+    """A flat skin tone (linear RGB): the arm without a per-frame look, and the resting second arm."""
+    c = tuple(float(v) for v in tone)[:3]
+    return Surface(kind="skin", base_colour=c, roughness=SKIN_ROUGHNESS, smooth=True, ior=1.5, tint=c)
+
+
+class SurfaceCache:
+    """Per-process cache of resolved surfaces by mesh key (the same key always means the same mesh and material)."""
+
+    def __init__(self) -> None:
+        self._got: dict[str, tuple[trimesh.Trimesh, Surface]] = {}
+
+    def get(self, key: str, mesh: trimesh.Trimesh, material: Mapping[str, Any] | None
+            ) -> tuple[trimesh.Trimesh, Surface]:
+        got = self._got.get(key)
+        if got is None:
+            got = self._got[key] = surface_of(key, mesh, material)
+        return got
+
+
+def rgb_item(key: str, mesh: trimesh.Trimesh, camera_from_mesh: np.ndarray, material: Mapping[str, Any] | None = None,
+             *, skin_tone: Sequence[float] | None = None, appearance: dict | None = None,
+             cache: SurfaceCache | None = None):
+    """The raster renderer's item for a mesh with a USD material dict or a skin tone (and the arm's look)."""
+    from renderers.rgb_renderer import RgbItem
+
+    if skin_tone is not None:
+        return RgbItem(key, mesh, camera_from_mesh, skin_surface(skin_tone), appearance=appearance)
+    drawn, surface = cache.get(key, mesh, material) if cache is not None else surface_of(key, mesh, material)
+    return RgbItem(key, drawn, camera_from_mesh, surface, appearance=appearance)
