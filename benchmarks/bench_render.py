@@ -122,7 +122,7 @@ class LabelFloorJob:
         from chocaff.core.images import read_image, sha256_bytes, write_label_png
         from chocaff.dataset.manifest import FrameRecord
         from chocaff.choc.poses import read_annotation
-        from chocaff.runner.engine import FrameOutcome
+        from chocaff.runner.records import FrameOutcome
 
         a = read_annotation(frame_path(self.root, "annotations", index))
         mask = read_image(frame_path(self.root, "mask", index), mode="grey")
@@ -162,7 +162,7 @@ class NewFloorJob:
         from chocaff.choc.layout import frame_path
         from chocaff.core.images import encode_label_png, encode_png, read_image, sha256_bytes
         from chocaff.dataset.manifest import FrameRecord
-        from chocaff.runner.engine import FrameOutcome
+        from chocaff.runner.records import FrameOutcome
 
         rgb = read_image(self.photos[int(index) % len(self.photos)], mode="rgb")
         mask = np.zeros(rgb.shape[:2], np.uint8)
@@ -214,7 +214,7 @@ def _fresh(p: Path) -> Path:
 class FrameClock:
     """Arrival time of every frame outcome in the driver (via run_frames(on_frame=...)).
 
-    run_choc / run_new call chocaff.runner.engine.run_frames at call time, so wrapping the
+    run_choc / run_new look chocaff.runner.driver.run_frames up at call time, so wrapping the
     module attribute reaches them without changing their signatures.
     """
 
@@ -222,7 +222,7 @@ class FrameClock:
         self.times: list[float] = []
 
     def __enter__(self) -> "FrameClock":
-        import chocaff.runner.engine as runner
+        import chocaff.runner.driver as runner
 
         self._runner, self._orig = runner, runner.run_frames
 
@@ -257,7 +257,7 @@ def _pair(name: str, make, n: int, workers: int) -> Row:
 
 
 def bench_label(work: Path, root: Path, labels: Path, n: int, workers: int, gl: str) -> tuple[Row, Row]:
-    import chocaff.runner.engine as runner
+    import chocaff.runner.driver as runner
     from chocaff.render.choc import build_config, run_choc
 
     def job_run(frames: int):
@@ -278,7 +278,7 @@ def bench_new(work: Path, labels: Path, n: int, workers: int, gl: str) -> tuple[
         from chocaff.render.new import NewDataConfig, run_new
     except ImportError:  # not built yet
         return None
-    import chocaff.runner.engine as runner
+    import chocaff.runner.driver as runner
     from chocaff.core.assets import backgrounds_dir
 
     def job_run(frames: int):

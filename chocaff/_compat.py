@@ -8,6 +8,11 @@ monkeypatching see one module -- and warns once with a DeprecationWarning
 naming the new path. The three old modules whose names are now packages
 (`chocaff.hands`, `chocaff.runner`, `chocaff.dataset`) forward their old
 attributes through `moved()` in the package's `__init__`.
+
+After 0.2, modules that did several jobs were split (`SPLIT`): the old module name
+still imports, as a module whose every name is looked up, with a warning, in
+the modules that now hold it; a module that kept its name but gave some of its
+names away forwards them the same way (`moved()` as its `__getattr__`).
 """
 
 from __future__ import annotations
@@ -42,6 +47,15 @@ MOVED: dict[str, str] = {
 }
 
 
+#: old module -> the modules its names went to, lowest layer first (split after 0.2: one job per module)
+SPLIT: dict[str, tuple[str, ...]] = {
+    "chocaff.runner.engine": (
+        "chocaff.runner.records", "chocaff.runner.seeds", "chocaff.runner.shards", "chocaff.runner.lock",
+        "chocaff.runner.disk", "chocaff.runner.attempt", "chocaff.runner.journal", "chocaff.runner.driver",
+    ),
+}
+
+
 class _AliasLoader(importlib.abc.Loader):
     def __init__(self, new: str) -> None:
         self.new = new
@@ -54,8 +68,21 @@ class _AliasLoader(importlib.abc.Loader):
         pass
 
 
+class _SplitLoader(importlib.abc.Loader):
+    def __init__(self, new: tuple[str, ...]) -> None:
+        self.new = new
+
+    def create_module(self, spec):
+        return None  # a plain, empty module
+
+    def exec_module(self, module) -> None:
+        module.__getattr__ = moved(module.__name__, *self.new)  # warns on each name's use, naming its new module
+
+
 class _AliasFinder(importlib.abc.MetaPathFinder):
     def find_spec(self, fullname, path=None, target=None):
+        if fullname in SPLIT:
+            return importlib.machinery.ModuleSpec(fullname, _SplitLoader(SPLIT[fullname]))
         new = MOVED.get(fullname)
         return None if new is None else importlib.machinery.ModuleSpec(fullname, _AliasLoader(new))
 
@@ -66,18 +93,22 @@ def install() -> None:
         sys.meta_path.append(_AliasFinder())
 
 
-def moved(old: str, new: str) -> Callable[[str], Any]:
-    """A module `__getattr__` for package `old` that forwards its 0.1 names to module `new`, with a warning."""
+def moved(old: str, *new: str, renames: dict[str, str] | None = None) -> Callable[[str], Any]:
+    """A module `__getattr__` for module `old` that forwards names it no longer holds to the first of the
+    modules `new` that has them (`renames`: old name -> its name there), with a warning naming where."""
 
     def __getattr__(name: str) -> Any:
         if name.startswith("__"):
             raise AttributeError(name)
-        target = importlib.import_module(new)
-        try:
-            value = getattr(target, name)
-        except AttributeError:
-            raise AttributeError(f"module {old!r} has no attribute {name!r}") from None
-        warnings.warn(f"{old}.{name} is deprecated; import it from {new}", DeprecationWarning, stacklevel=2)
+        target_name = (renames or {}).get(name, name)
+        found = [(m, getattr(importlib.import_module(m), target_name)) for m in new
+                 if hasattr(importlib.import_module(m), target_name)]
+        if not found:
+            raise AttributeError(f"module {old!r} has no attribute {name!r}")
+        # the module that defines it, not one that imports it from there
+        module, value = next(((m, v) for m, v in found if getattr(v, "__module__", None) == m), found[0])
+        shown = name if target_name == name else f"{target_name} (was {name})"
+        warnings.warn(f"{old}.{name} is deprecated; import {shown} from {module}", DeprecationWarning, stacklevel=2)
         return value
 
     return __getattr__

@@ -18,7 +18,8 @@ from chocaff.core.errors import ChocaffError
 from chocaff.core.images import encode_label_png, encode_png, sha256_bytes
 from chocaff.core import atomic
 from chocaff.dataset.manifest import FrameRecord
-from chocaff.runner.engine import FrameOutcome, frame_rng
+from chocaff.runner.records import FrameOutcome
+from chocaff.runner.seeds import frame_rng
 
 
 @dataclass

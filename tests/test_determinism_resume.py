@@ -14,7 +14,8 @@ from pathlib import Path
 import pytest
 
 from chocaff.dataset.manifest import write_manifest
-from chocaff.runner.engine import JOURNAL_DIR, iter_journal, run_frames
+from chocaff.runner.driver import run_frames
+from chocaff.runner.journal import JOURNAL_DIR, iter_journal
 from runner_jobs import NoiseJob, names, tree_hashes
 
 TESTS = Path(__file__).resolve().parent
@@ -25,7 +26,7 @@ import sys
 sys.path.insert(0, {tests!r})
 from runner_jobs import NoiseJob, names
 from chocaff.dataset.manifest import write_manifest
-from chocaff.runner.engine import run_frames
+from chocaff.runner.driver import run_frames
 
 if __name__ == "__main__":
     out = sys.argv[1]

@@ -33,7 +33,9 @@ from chocaff.dataset.manifest import (
     write_manifest,
     write_split_manifests,
 )
-from chocaff.runner.engine import JOURNAL_DIR, FrameOutcome, iter_journal, run_frames
+from chocaff.runner.driver import run_frames
+from chocaff.runner.journal import JOURNAL_DIR, iter_journal
+from chocaff.runner.records import FrameOutcome
 from runner_jobs import NoiseJob, names, tree_hashes
 
 TESTS = Path(__file__).resolve().parent
@@ -238,7 +240,7 @@ import sys
 sys.path.insert(0, {tests!r})
 from runner_jobs import NoiseJob, names
 from chocaff.dataset.manifest import write_dataset_card, write_split_manifests
-from chocaff.runner.engine import run_frames
+from chocaff.runner.driver import run_frames
 
 if __name__ == "__main__":
     out = sys.argv[1]

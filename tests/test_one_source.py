@@ -126,7 +126,7 @@ def test_runner_says_when_it_runs_without_the_lock(tmp_path, monkeypatch):
     import fcntl
 
     from chocaff.render import report
-    from chocaff.runner.engine import run_frames
+    from chocaff.runner.driver import run_frames
     from runner_jobs import NoiseJob, names
 
     def no_lock(fd, op):
@@ -141,7 +141,7 @@ def test_runner_says_when_it_runs_without_the_lock(tmp_path, monkeypatch):
 
 
 def test_runner_lock_refuses_a_second_run(tmp_path):
-    from chocaff.runner.engine import Journal
+    from chocaff.runner.journal import Journal
 
     first = Journal(tmp_path, "f", resume=True)
     try:
@@ -180,7 +180,10 @@ def test_cli_and_api_share_the_render_defaults():
 @pytest.mark.parametrize("old, new, name", [
     ("chocaff.poses", "chocaff.choc.poses", "read_annotation"),
     ("chocaff.render_new", "chocaff.render.new", "NewDataConfig"),
-    ("chocaff.runner", "chocaff.runner.engine", "run_frames"),
+    ("chocaff.runner", "chocaff.runner.driver", "run_frames"),
+    ("chocaff.runner.engine", "chocaff.runner.driver", "run_frames"),  # 0.2's module, split by job
+    ("chocaff.runner.engine", "chocaff.runner.records", "FrameOutcome"),
+    ("chocaff.runner.engine", "chocaff.runner.seeds", "frame_rng"),
     ("chocaff.hands", "chocaff.hands.model", "DIGITS"),
     ("chocaff.dataset", "chocaff.dataset.reader", "read_kind"),
     ("chocaff.classes", "chocaff.core.classes", "Affordance"),

@@ -10,17 +10,11 @@ import pytest
 
 from chocaff.core.errors import ChocaffError
 from chocaff.dataset.manifest import write_manifest
-from chocaff.runner.engine import (
-    FAILURES_FILE,
-    JOURNAL_DIR,
-    Failure,
-    FrameOutcome,
-    RunResult,
-    frame_rng,
-    iter_journal,
-    parse_indices,
-    run_frames,
-)
+from chocaff.runner.driver import FAILURES_FILE, run_frames
+from chocaff.runner.journal import JOURNAL_DIR, iter_journal
+from chocaff.runner.records import Failure, FrameOutcome, RunResult
+from chocaff.runner.seeds import frame_rng
+from chocaff.runner.shards import parse_indices
 from runner_jobs import NoiseJob, names, tree_hashes
 
 

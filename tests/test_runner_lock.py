@@ -18,7 +18,7 @@ TESTS = Path(__file__).resolve().parent
 _HOLDER = """
 import sys
 from runner_jobs import NoiseJob, names
-from chocaff.runner.engine import run_frames
+from chocaff.runner.driver import run_frames
 out = sys.argv[1]
 run_frames(NoiseJob(out, sleep=0.1), names(1, 30), out, workers=1, progress=False)
 """
@@ -26,7 +26,8 @@ run_frames(NoiseJob(out, sleep=0.1), names(1, 30), out, workers=1, progress=Fals
 
 def test_a_second_run_into_the_same_folder_is_refused_while_the_first_runs(tmp_path):
     from chocaff.core.errors import ChocaffError
-    from chocaff.runner.engine import JOURNAL_DIR, run_frames
+    from chocaff.runner.driver import run_frames
+    from chocaff.runner.journal import JOURNAL_DIR
 
     out = tmp_path / "out"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")])}

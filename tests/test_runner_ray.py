@@ -13,7 +13,7 @@ ray = pytest.importorskip("ray", reason="needs the [ray] extra")
 
 from chocaff.core.errors import ChocaffError  # noqa: E402
 from chocaff.dataset.manifest import write_manifest  # noqa: E402
-from chocaff.runner.engine import run_frames  # noqa: E402
+from chocaff.runner.driver import run_frames  # noqa: E402
 from runner_jobs import NoiseJob, names, tree_hashes  # noqa: E402
 
 pytestmark = pytest.mark.ray

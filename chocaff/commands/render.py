@@ -162,7 +162,7 @@ def _render_choc(*, choc: Path, labels: Path, out: Path, protocol: str, indices:
     from chocaff.core.camera import read_intrinsics
     from chocaff.choc.layout import list_indices
     from chocaff.render.choc import build_config, probe_intrinsics, run_choc
-    from chocaff.runner.engine import parse_indices
+    from chocaff.runner.shards import parse_indices
     from renderers.platform import select
 
     select(gl)  # fail early (missing library) and before anything imports OpenGL

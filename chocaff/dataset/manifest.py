@@ -338,7 +338,7 @@ def visible_bbox(label: "np.ndarray") -> list[int] | None:
 
 #: `sha256sum` list of the files a run wrote outside the split folders (the CHOC root of new data), by the runner.
 HASH_LIST = "files.sha256"
-#: Written by the runner (chocaff.runner.engine) when a run starts ("running") and when it ends.
+#: Written by the runner (chocaff.runner.driver) when a run starts ("running") and when it ends.
 RUN_STATE = ".chocaff-journal/run.json"
 #: The run-state fields a card copies (deterministic: a resumed run's card equals an uninterrupted one's).
 COMPLETION_FIELDS = ("state", "expected", "written", "empty", "failed", "pending", "complete", "failures")
