@@ -50,9 +50,9 @@ def third_party() -> list[tuple[str, float, float, float, int]]:
 
 
 def library_rows() -> list[tuple[str, float, float, int]]:
-    from chocaff.mesh import library
+    from chocaff.mesh import catalogue, library
     rows = []
-    for i in range(len(library.SPECS)):
+    for i in range(len(catalogue.SPECS)):
         g = library.generate(i)
         t = time.perf_counter()
         r = label_faces(g.mesh, g.spec.category)

@@ -32,12 +32,12 @@ def labelled_library(labels_dir: Path) -> Path:
     done = labels_dir / ".complete"
     if done.is_file():
         return labels_dir
-    from chocaff.mesh import library
+    from chocaff.mesh import catalogue, library
     from chocaff.mesh.labelled import LabelledMesh
     from chocaff.mesh.usd_io import write_labelled_usd
 
     labels_dir.mkdir(parents=True, exist_ok=True)
-    for spec in library.SPECS:
+    for spec in catalogue.SPECS:
         g = library.generate(spec.object_id)
         lm = LabelledMesh(g.mesh, g.truth_labels, spec.category, spec.object_id, spec.name, {"material": g.material})
         write_labelled_usd(labels_dir / g.file_name, lm, source_name="chocaff.mesh.library",

@@ -9,16 +9,19 @@ import numpy as np
 import pytest
 import trimesh
 
+from chocaff.mesh import catalogue
 from chocaff.mesh import library as L
+from chocaff.mesh import revolve
 from chocaff.core.classes import Category
+from chocaff.dataset.protocol import read_protocol
 from chocaff.commands import library as cmd
 from chocaff.core.errors import ChocaffError
 
 ROOT = Path(__file__).resolve().parents[1]
 BUNDLED = ROOT / "cad_labels"
 ALL_IDS = list(range(48))
-OPEN_IDS = [s.object_id for s in L.SPECS if s.category.is_open]
-BOX_IDS = [s.object_id for s in L.SPECS if s.category is Category.BOX]
+OPEN_IDS = [s.object_id for s in catalogue.SPECS if s.category.is_open]
+BOX_IDS = [s.object_id for s in catalogue.SPECS if s.category is Category.BOX]
 
 
 @pytest.fixture(scope="module")
@@ -30,31 +33,48 @@ def generated() -> dict[int, L.GeneratedContainer]:
 
 
 def test_ids_and_categories_follow_the_choc_aff_splits():
-    assert [s.object_id for s in L.SPECS] == ALL_IDS
-    counts = {c: sum(s.category is c for s in L.SPECS) for c in Category}
+    """The catalogue against the split protocol file (the one place of the CHOC-AFF split ids) and CHOC's own
+    categories of the held-out ids (CHOC-FORMAT.md section 3)."""
+    proto = read_protocol("choc_aff")
+    assert [s.object_id for s in catalogue.SPECS] == ALL_IDS
+    counts = {c: sum(s.category is c for s in catalogue.SPECS) for c in Category}
     assert counts == {Category.BOX: 16, Category.NONSTEM: 16, Category.STEM: 16}
-    cat = {s.object_id: s.category for s in L.SPECS}
-    expected = {
+    cat = {s.object_id: s.category for s in catalogue.SPECS}
+    split_of = {i: proto.assign(i, "000000.png") for i in ALL_IDS}  # a training background
+    held_out = {split: sorted(i for i in ALL_IDS if split_of[i] == split) for split in ("validation", "test_instances")}
+    assert held_out == {"validation": [1, 4, 21, 23, 33, 46], "test_instances": [2, 10, 11, 32, 37, 45]}
+    for split, ids in held_out.items():  # two of each category per held-out split
+        assert {c: sum(cat[i] is c for i in ids) for c in Category} == {c: 2 for c in Category}, split
+    expected = {  # CHOC-FORMAT.md section 3
         Category.BOX: (4, 21, 10, 32),
         Category.STEM: (33, 23, 11, 2),
         Category.NONSTEM: (1, 46, 37, 45, 29),
     }
     for c, ids in expected.items():
         assert all(cat[i] is c for i in ids), (c, [i for i in ids if cat[i] is not c])
-    training = [0, 3, 5, 6, 7, 8, 9, 12, 13, 14, 15, 16, 17, 18, 19, 20, 22, 24, 25, 26, 27, 28, 29, 30,
-                31, 34, 35, 36, 38, 39, 40, 41, 42, 43, 44, 47]
-    assert list(L.TRAINING_IDS) == training
-    assert {c: sum(cat[i] is c for i in training) for c in Category} == {c: 12 for c in Category}
-    assert len({s.name for s in L.SPECS}) == 48
-    assert len({L.file_name(s) for s in L.SPECS}) == 48
+    training = [i for i in ALL_IDS if split_of[i] == "training"]
+    assert training == [0, 3, 5, 6, 7, 8, 9, 12, 13, 14, 15, 16, 17, 18, 19, 20, 22, 24, 25, 26, 27, 28, 29, 30,
+                        31, 34, 35, 36, 38, 39, 40, 41, 42, 43, 44, 47]
+    cycle = (Category.BOX, Category.NONSTEM, Category.STEM)
+    assert [cat[i] for i in training] == [cycle[k % 3] for k in range(len(training))], \
+        "the training ids, in ascending order, cycle box, nonstem, stem"
+    assert len({s.name for s in catalogue.SPECS}) == 48
+    assert len({catalogue.file_name(s) for s in catalogue.SPECS}) == 48
+
+
+def test_library_names_of_0_2_still_answer_with_a_warning():
+    with pytest.warns(DeprecationWarning, match="chocaff.mesh.catalogue"):
+        assert L.SPECS is catalogue.SPECS
+    with pytest.warns(DeprecationWarning, match="chocaff.mesh.revolve"):
+        assert L.rim_boundary is revolve.rim_boundary
 
 
 def test_variety_of_kinds_per_category():
-    kinds = {c: {s.kind for s in L.SPECS if s.category is c} for c in Category}
+    kinds = {c: {s.kind for s in catalogue.SPECS if s.category is c} for c in Category}
     assert {"cereal box", "tea box", "shoe box", "milk carton", "juice carton"} <= kinds[Category.BOX]
     assert {"cup", "mug", "tumbler", "tapered glass"} <= kinds[Category.NONSTEM]
     assert {"wine glass", "flute", "goblet", "cocktail glass"} <= kinds[Category.STEM]
-    assert sum(s.has_handle for s in L.SPECS) >= 5
+    assert sum(s.has_handle for s in catalogue.SPECS) >= 5
 
 
 def test_bad_object_id():
@@ -111,19 +131,19 @@ def _segments_cross(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) 
 @pytest.mark.parametrize("oid", OPEN_IDS)
 def test_profile_is_a_simple_polygon(oid):
     """The revolved cross-section never crosses itself (else the solid would self-intersect)."""
-    pts, seg_labels = L.profile(oid)
+    pts, seg_labels = revolve.profile(oid)
     assert pts[0, 0] == 0 and pts[-1, 0] == 0 and (pts[1:-1, 0] > 0).all()
     assert len(seg_labels) == len(pts) - 1
     # Labels: graspable from the underside over the whole rim, then contain to the inner bottom.
     change = np.flatnonzero(np.diff(seg_labels.astype(int)))
     assert len(change) == 1 and seg_labels[0] == 1 and seg_labels[-1] == 2
     edge = change[0] + 1  # first contain segment: it starts at the rim's inner edge
-    up = L.segment_normals(pts)[:, 1]
-    cos45 = np.cos(np.radians(L.RIM_MAX_ANGLE_DEG))
+    up = revolve.segment_normals(pts)[:, 1]
+    cos45 = np.cos(np.radians(revolve.RIM_MAX_ANGLE_DEG))
     top = int(np.argmax(pts[:, 1]))
     assert edge > top, "the rim's apex (and the rim up to its inner edge) is graspable"
     assert up[edge - 1] >= cos45 > up[edge], "boundary where the surface turns down past 45 degrees"
-    t = L.spec(oid).param("t")
+    t = catalogue.spec(oid).param("t")
     assert pts[:, 1].max() - pts[edge, 1] <= 0.5 * t, "contain starts within the rim, not further down"
     closed = np.concatenate([pts, pts[:1]])
     segs = list(zip(closed[:-1], closed[1:]))
@@ -133,7 +153,7 @@ def test_profile_is_a_simple_polygon(oid):
                 continue
             assert not _segments_cross(*segs[i], *segs[j]), (i, j)
     with pytest.raises(ValueError):
-        L.profile(BOX_IDS[0])
+        revolve.profile(BOX_IDS[0])
 
 
 @pytest.mark.parametrize("oid", OPEN_IDS)
@@ -158,7 +178,7 @@ def test_wall_thickness(generated, oid):
     assert (dist >= 0.0009).all()
 
 
-@pytest.mark.parametrize("oid", [s.object_id for s in L.SPECS if s.has_handle])
+@pytest.mark.parametrize("oid", [s.object_id for s in catalogue.SPECS if s.has_handle])
 def test_handle_ends_stay_inside_the_wall(generated, oid):
     """The handle is attached through the outer wall and never reaches the cavity."""
     g = generated[oid]
@@ -216,8 +236,8 @@ def test_whole_rim_is_graspable(generated, oid):
     t = g.spec.wall_thickness
     c, n = m.triangles_center, m.face_normals
     near_top = c[:, 2] > m.bounds[1, 2] - t
-    rim = near_top & (n[:, 2] >= np.cos(np.radians(L.RIM_MAX_ANGLE_DEG)))
-    assert rim.sum() >= 2 * L.SECTIONS  # the cap's two upward rings (apex on both sides)
+    rim = near_top & (n[:, 2] >= np.cos(np.radians(revolve.RIM_MAX_ANGLE_DEG)))
+    assert rim.sum() >= 2 * revolve.SECTIONS  # the cap's two upward rings (apex on both sides)
     assert (lab[rim] == 1).all()
     top_of_contain = m.vertices[m.faces[lab == 2]][:, :, 2].max()
     assert top_of_contain > m.bounds[1, 2] - t, "contain reaches up to the rim's inner edge"
@@ -241,7 +261,7 @@ def test_determinism():
 def test_materials(generated):
     kinds = [g.material["kind"] for g in generated.values()]
     patterns = {g.material["texture"]["pattern"] for g in generated.values() if "texture" in g.material}
-    assert patterns == set(L.TEXTURE_PATTERNS)
+    assert patterns == set(catalogue.TEXTURE_PATTERNS)
     assert 10 <= kinds.count("glass") <= 16, "about a quarter transparent"
     assert len({tuple(g.material["base_color"]) for g in generated.values()}) >= 30
     for g in generated.values():
@@ -257,7 +277,7 @@ def test_materials(generated):
             assert mat["opacity"] == 1.0
         if g.spec.category is Category.BOX:
             tex = mat["texture"]
-            assert mat["kind"] == "cardboard" and tex["pattern"] in L.TEXTURE_PATTERNS
+            assert mat["kind"] == "cardboard" and tex["pattern"] in catalogue.TEXTURE_PATTERNS
             assert isinstance(tex["seed"], int) and len(tex["colors"]) == 3
             assert tex["colors"][0] == mat["base_color"], "first texture colour is the base (rgb_renderer)"
             uv = g.mesh.visual.uv
@@ -369,7 +389,7 @@ def test_build_library_cli_construction_labels(tmp_path):
     res = CliRunner().invoke(app, ["build-library", "--out", str(tmp_path), "--ids", "1,4", "--labels", "construction"])
     assert res.exit_code == 0, res.output
     assert "wrote 2 containers" in res.output
-    lm = read_labelled_usd(tmp_path / L.file_name(L.SPECS[1]))
+    lm = read_labelled_usd(tmp_path / catalogue.file_name(catalogue.SPECS[1]))
     assert lm.meta["method"]["name"] == "construction"
     assert np.array_equal(lm.labels, L.generate(1).truth_labels)
     # A partial rebuild keeps the other rows of the index.

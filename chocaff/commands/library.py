@@ -24,7 +24,7 @@ LABEL_SOURCES = ("labeller", "construction")
 
 def parse_ids(text: str) -> list[int]:
     """'0-47' or '1,4,29-31' -> sorted unique ids, each in 0..47."""
-    from chocaff.mesh.library import SPECS
+    from chocaff.mesh.catalogue import SPECS
 
     out: set[int] = set()
     for part in (text or "").split(","):

@@ -171,9 +171,9 @@ def build_grasp_folder(
     Every file is written atomically; the tables are written last, so an
     interrupted build leaves the previous tables in place.
     """
-    from chocaff.mesh import library
+    from chocaff.mesh import catalogue, library
     out = Path(out)
-    ids = list(range(len(library.SPECS))) if object_ids is None else [int(i) for i in object_ids]
+    ids = list(range(len(catalogue.SPECS))) if object_ids is None else [int(i) for i in object_ids]
     model = model or hand_model()
     rows: list[dict] = []
     for oid in ids:

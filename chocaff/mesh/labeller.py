@@ -363,7 +363,7 @@ def rim_faces(
     Why: the rim (the top joining the outer and the inner wall) is graspable, a
     hand rests on it, but its inner half lies under the lid and sees only the lid
     and the cavity, so the rays call it contain. The rim is told apart from the
-    cavity as in chocaff.mesh.library.rim_boundary: a rim face's material-outward
+    cavity as in chocaff.mesh.revolve.rim_boundary: a rim face's material-outward
     normal (towards its cavity side, winding is not trusted) points within
     `rim_max_angle_deg` of the nearest lid piece's outward normal, the face lies
     at most `rim_max_depth` times the local wall thickness below the lid (the
