@@ -11,7 +11,7 @@ import pytest
 import trimesh
 
 from chocaff.core.classes import Category
-from chocaff.hands import anatomy
+from chocaff.hands import anatomy, contact
 from chocaff.hands import fit as grasp_fit
 from chocaff.hands import model as hands
 from chocaff.hands.extract import ASSET_INFO
@@ -78,10 +78,10 @@ def test_self_intersection_check_on_known_shapes():
     c.apply_translation((0.5, 0.0, 0.0))
     both = trimesh.util.concatenate([a, b])
     apart = trimesh.util.concatenate([a, c])
-    assert len(grasp_fit.self_intersections(both.vertices, both.faces)) > 0
-    assert len(grasp_fit.self_intersections(apart.vertices, apart.faces)) == 0
+    assert len(contact.self_intersections(both.vertices, both.faces)) > 0
+    assert len(contact.self_intersections(apart.vertices, apart.faces)) == 0
     sphere = trimesh.creation.icosphere(3)
-    assert len(grasp_fit.self_intersections(sphere.vertices, sphere.faces)) == 0
+    assert len(contact.self_intersections(sphere.vertices, sphere.faces)) == 0
 
 
 def test_every_joint_limit_keeps_the_skin_free_of_itself(model):
@@ -93,19 +93,19 @@ def test_every_joint_limit_keeps_the_skin_free_of_itself(model):
             a[j] = digit.upper[j]
             angles[k] = tuple(a)
             hm = hands.build_hand_mesh(model, hands.HandPose(tuple(angles)))
-            assert len(grasp_fit.self_intersections(hm.vertices, hm.faces)) == 0, (digit.name, j)
+            assert len(contact.self_intersections(hm.vertices, hm.faces)) == 0, (digit.name, j)
 
 
 def test_skinned_grasp_meets_the_strict_contact_rule(model):
     cyl = trimesh.creation.cylinder(radius=0.035, height=0.12, sections=48)
     cyl.apply_translation((0, 0, 0.06))
     fit = grasp_fit.fit_grasp(cyl, Category.NONSTEM, "natural", model)
-    assert fit.metrics.skinned and fit.metrics.valid
+    assert fit.metrics.rule is contact.SKINNED_RULE and fit.metrics.valid
     sd = trimesh.proximity.signed_distance(cyl, fit.vertices)  # > 0 inside
-    assert sd.max() < grasp_fit.MAX_PENETRATION  # no vertex 2 mm inside
+    assert sd.max() < contact.MAX_PENETRATION  # no vertex 2 mm inside
     tips = np.abs(trimesh.proximity.signed_distance(cyl, fit.vertices[list(fit.fingertips)]))
-    assert (tips <= grasp_fit.TIP_DISTANCE).sum() >= 4
-    assert len(grasp_fit.self_intersections(fit.vertices, fit.faces)) == 0
+    assert (tips <= contact.TIP_DISTANCE).sum() >= 4
+    assert len(contact.self_intersections(fit.vertices, fit.faces)) == 0
     # mirrored for a left hand: still outward, same contact
     v, f = hands.mirror_y(fit.vertices, fit.faces)
-    assert np.allclose(v[:, 1], -fit.vertices[:, 1]) and len(grasp_fit.self_intersections(v, f)) == 0
+    assert np.allclose(v[:, 1], -fit.vertices[:, 1]) and len(contact.self_intersections(v, f)) == 0

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from chocaff.hands import fit as grasp_fit
+from chocaff.hands import contact
 
 from chocaff.choc import tables
 from chocaff.hands import grasps
@@ -84,7 +84,7 @@ def test_every_bundled_grasp_holds_its_container(table, extras, containers):
         tips = [extras[gid]["fingertip_vertices"][d] for d in DIGITS]
         _, tip_distance, _ = trimesh.proximity.closest_point(welded, v[tips])
         assert (tip_distance <= 0.005).sum() >= 4, (gid, tip_distance)
-        m = grasp_fit.grasp_metrics(cont, v, tips)
+        m = contact.grasp_metrics(cont, v, tips)
         assert m.max_penetration == pytest.approx(depth.max(), abs=1e-4), gid
         worst = max(worst, float(depth.max()))
         # the arm is attached to the hand and runs past the elbow (MakeHuman's arm is cut on the upper arm, 37.7 cm

@@ -10,15 +10,16 @@ import numpy as np
 import pytest
 import trimesh
 
+from chocaff.hands import alignment, contact, glb
 from chocaff.hands import fit as grasp_fit
-
 from chocaff.hands import model as hands
+from chocaff.hands.procedural import procedural_hand
 from chocaff.core.classes import Category
 
 
 @pytest.fixture(scope="module")
 def model():
-    return hands.default_hand()
+    return procedural_hand()
 
 
 def _parts(hm: hands.HandMesh):
@@ -78,8 +79,8 @@ def test_mirror_keeps_outward_winding(model):
 def test_glb_round_trip_and_deterministic_bytes(model):
     hm = hands.build_hand_mesh(model, hands.HandPose.open(model))
     v = hm.vertices.astype(np.float32)
-    data = hands.encode_glb(v, hm.faces, (0.8, 0.6, 0.5))
-    assert data == hands.encode_glb(v, hm.faces, (0.8, 0.6, 0.5))
+    data = glb.encode_glb(v, hm.faces, (0.8, 0.6, 0.5))
+    assert data == glb.encode_glb(v, hm.faces, (0.8, 0.6, 0.5))
     assert data[:4] == b"glTF" and len(data) % 4 == 0
     loaded = trimesh.load(io.BytesIO(data), file_type="glb", force="mesh", process=False)
     assert np.array_equal(np.asarray(loaded.vertices, dtype=np.float32), v)
@@ -91,7 +92,7 @@ def test_glb_round_trip_and_deterministic_bytes(model):
 def test_penetration_depth_is_exact_for_a_box():
     box = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
     pts = np.array([[0.0, 0.0, 0.049], [0.0, 0.0, 0.051], [0.045, 0.0, 0.0], [0.3, 0.0, 0.0]])
-    depth = grasp_fit.penetration_depths(box, pts)
+    depth = contact.penetration_depths(box, pts)
     assert depth == pytest.approx([0.001, 0.0, 0.005, 0.0], abs=1e-9)
 
 
@@ -116,13 +117,51 @@ def test_fitter_wraps_a_plain_cylinder(grasp_type):
         assert fit.wrist[2] > 0.12  # hand above the rim
 
 
-def test_alignment_angle_points_the_arm_at_the_camera_side():
+def test_forearm_alignment_points_the_arm_at_the_camera_side():
     for side, sign in (("right", 1.0), ("left", -1.0)):
         for ang in np.linspace(-math.pi, math.pi, 7):
             d = np.array([math.cos(ang), math.sin(ang), -0.3])
-            a = grasp_fit.alignment_angle(d, side)
+            a = alignment.forearm_alignment(d, side)
             c, s = math.cos(a), math.sin(a)
             x, y = c * d[0] - s * d[1], s * d[0] + c * d[1]
-            tx, ty = grasp_fit.RIGHT_ARM_TARGET
+            tx, ty = alignment.RIGHT_ARM_TARGET
             assert y < 0 and sign * x > 0  # toward the camera (-y) and the viewer's right/left
             assert math.atan2(y, x) == pytest.approx(math.atan2(ty, sign * tx), abs=1e-9)
+
+
+def test_a_third_arm_is_its_own_class_and_one_line_in_arms(tmp_path, monkeypatch):
+    """What differs between arms (mesh, contact rule, length, description) is the arm's own: a new arm is a
+    HandModel subclass plus one entry in chocaff.hands.arms.ARMS, and the fitter and the table writer follow
+    it without naming it. Oracle: trimesh's signed distance, not the fitter's checks."""
+    import json
+    from dataclasses import dataclass, replace
+
+    from chocaff.hands import arms, build
+    from chocaff.hands.grasps import TABLE_NAME
+    from chocaff.hands.procedural import ProceduralHand
+
+    rule = replace(contact.PROCEDURAL_RULE, name="no vertex inside", every_vertex=True)
+
+    @dataclass(frozen=True)
+    class LongArm(ProceduralHand):
+        contact_rule = rule
+        description = "a test arm: 0.2's hand on an arm 10 cm longer"
+
+    base = procedural_hand()
+    longer = base.arm_sections + ((base.arm_sections[-1][0] + 0.1,) + base.arm_sections[-1][1:],)
+    monkeypatch.setitem(arms.ARMS, "long", lambda: LongArm(base.digits, base.thumb_variants, arm_sections=longer))
+    model = arms.hand_model("long")
+    cyl = trimesh.creation.cylinder(radius=0.035, height=0.12, sections=48)
+    cyl.apply_translation((0, 0, 0.06))
+    built = build.grasp_rows(60, cyl, Category.NONSTEM, model=model)
+    build.write_tables(tmp_path, [b.row for b in built], model)
+    table = json.loads((tmp_path / TABLE_NAME).read_text())
+    assert table["hand"]["model"] == LongArm.description
+    assert table["hand"]["arm_length_m"] == pytest.approx(longer[-1][0])
+    for b in built:
+        mesh = trimesh.load(io.BytesIO(b.glb), file_type="glb", force="mesh", process=False)
+        assert trimesh.proximity.signed_distance(cyl, mesh.vertices).max() < contact.MAX_PENETRATION, b.grasp_id
+        assert np.ptp(mesh.vertices, axis=0).max() > longer[-1][0], "the longer arm is the one drawn"
+    assert grasp_fit.fit_grasp(cyl, Category.NONSTEM, "natural", model).metrics.rule is rule, "judged by its own rule"
+    with pytest.raises(ValueError, match="unknown hand model 'short'"):
+        arms.hand_model("short")

@@ -62,13 +62,6 @@ def test_ids_and_categories_follow_the_choc_aff_splits():
     assert len({catalogue.file_name(s) for s in catalogue.SPECS}) == 48
 
 
-def test_library_names_of_0_2_still_answer_with_a_warning():
-    with pytest.warns(DeprecationWarning, match="chocaff.mesh.catalogue"):
-        assert L.SPECS is catalogue.SPECS
-    with pytest.warns(DeprecationWarning, match="chocaff.mesh.revolve"):
-        assert L.rim_boundary is revolve.rim_boundary
-
-
 def test_variety_of_kinds_per_category():
     kinds = {c: {s.kind for s in catalogue.SPECS if s.category is c} for c in Category}
     assert {"cereal box", "tea box", "shoe box", "milk carton", "juice carton"} <= kinds[Category.BOX]

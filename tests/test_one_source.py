@@ -202,6 +202,24 @@ def test_old_import_paths_warn_and_give_the_same_object(old, new, name, monkeypa
     assert any(issubclass(w.category, DeprecationWarning) and new in str(w.message) for w in caught)
 
 
+@pytest.mark.parametrize("old, name, new, new_name", [
+    ("chocaff.hands.model", "encode_glb", "chocaff.hands.glb", "encode_glb"),
+    ("chocaff.hands.model", "default_hand", "chocaff.hands.procedural", "procedural_hand"),
+    ("chocaff.hands", "default_hand", "chocaff.hands.procedural", "procedural_hand"),
+    ("chocaff.hands.fit", "penetration_depths", "chocaff.hands.contact", "penetration_depths"),
+    ("chocaff.hands.fit", "alignment_angle", "chocaff.hands.alignment", "forearm_alignment"),
+    ("chocaff.hands.build", "HANDS", "chocaff.hands.arms", "HANDS"),
+    ("chocaff.mesh.library", "SPECS", "chocaff.mesh.catalogue", "SPECS"),
+    ("chocaff.mesh.library", "profile", "chocaff.mesh.revolve", "profile"),
+])
+def test_names_a_split_module_gave_away_warn_and_give_the_new_object(old, name, new, new_name):
+    import importlib
+
+    target = getattr(importlib.import_module(new), new_name)
+    with pytest.warns(DeprecationWarning, match=new):
+        assert getattr(importlib.import_module(old), name) is target
+
+
 def test_renderers_import_nothing_from_chocaff():
     import ast
 

@@ -8,7 +8,7 @@ import numpy as np
 import trimesh
 
 from chocaff.core.images import read_image
-from chocaff.hands import fit as grasp_fit
+from chocaff.hands import contact
 from chocaff.hands import grasps as grasp_meshes
 from chocaff.hands.own import cache_folder
 
@@ -63,7 +63,7 @@ def test_own_container_gets_hand_held_frames_with_exact_labels(tmp_path):
         # the grasp meets the contact rule on the user's container (checked with trimesh's signed distance)
         mesh = grasp_meshes.read_grasp_mesh(rec.grasp_id, folder)
         sd = trimesh.proximity.signed_distance(cup, np.asarray(mesh.vertices))
-        assert (sd < grasp_fit.MAX_PENETRATION).mean() >= grasp_fit.MIN_SHARE_OK
+        assert (sd < contact.MAX_PENETRATION).mean() >= contact.MIN_SHARE_OK
     # exact labels: render --choc on the written root rebuilds the same label and affordance images
     config = build_config(cfg.out, objs, tmp_path / "aff", protocol=str(tmp_path / "mine.toml"), files="none")
     again = run_choc(config, [r.index for r in run.result.records], workers=1, progress=False)

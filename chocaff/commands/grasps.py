@@ -48,7 +48,7 @@ def register(app: typer.Typer) -> None:
                 raise ChocaffError(f"--objects {objects!r}: expected ids like '0-5,29'") from None
             if any(not 0 <= i < 48 for i in ids):
                 raise ChocaffError(f"--objects {objects!r}: object ids are 0..47")
-        from chocaff.hands.build import HANDS, hand_model
+        from chocaff.hands.arms import HANDS, hand_model
 
         if hand not in HANDS:
             raise ChocaffError(f"--hand {hand!r}: expected {' or '.join(HANDS)}")

@@ -17,12 +17,14 @@ segments' transforms (linear blend skinning).
 
 from __future__ import annotations
 
-from chocaff._compat import renamed
-
 import functools
+from dataclasses import dataclass
+
 import numpy as np
 
-from chocaff.hands.model import DIGITS, Digit, HandMesh, HandModel, HandPose
+from chocaff._compat import renamed
+from chocaff.hands.contact import SKINNED_RULE
+from chocaff.hands.model import DIGITS, Digit, DigitSkin, HandMesh, HandModel, HandPose, unit
 
 #: Joint limits and coupled closing rates (radians): the same tendon coupling as the procedural fingers.
 #: Upper limits: about 0.92 of the flexion at which linear blend skinning first folds a crease of
@@ -36,9 +38,28 @@ FINGER_START = (-0.10, 0.10, 0.05)
 TIP_REGION_M = 0.012
 
 
-def _unit(v) -> np.ndarray:
-    v = np.asarray(v, dtype=np.float64)
-    return v / np.linalg.norm(v)
+
+@dataclass(frozen=True)
+class AnatomicalHand(HandModel):
+    """MakeHuman's skinned arm: the digits sit on its joints, with capsule proxies fitted inside its skin.
+
+    The capsules are conservative, so the fitter checks the skin itself as each digit closes, keeps the
+    fingers off the arm's own palm, and holds its grasps to the strict rule (`contact.SKINNED_RULE`).
+    """
+
+    contact_rule = SKINNED_RULE
+    palm_is_obstacle = True
+    description = "MakeHuman / MPFB2 arm (CC0-1.0), linear blend skinning (chocaff.hands.anatomy)"
+
+    @property
+    def arm_length(self) -> float:
+        return arm_reach()
+
+    def mesh(self, pose: HandPose) -> HandMesh:
+        return skinned_mesh(self, pose)
+
+    def digit_skin(self, k: int, digit: Digit) -> DigitSkin | None:
+        return functools.partial(digit_skin, k, digit)
 
 
 @functools.lru_cache(maxsize=1)
@@ -76,8 +97,8 @@ def _digit(name: str, joints: np.ndarray, axis: np.ndarray, radii, **limits) -> 
     return Digit(
         name=name,
         base=tuple(float(c) for c in joints[0]),
-        direction=tuple(float(c) for c in _unit(joints[1] - joints[0])),
-        axis=tuple(float(c) for c in _unit(axis)),
+        direction=tuple(float(c) for c in unit(joints[1] - joints[0])),
+        axis=tuple(float(c) for c in unit(axis)),
         lengths=lengths,  # type: ignore[arg-type]
         radii=radii,
         rest_joints=tuple(tuple(float(c) for c in p) for p in joints),
@@ -87,13 +108,13 @@ def _digit(name: str, joints: np.ndarray, axis: np.ndarray, radii, **limits) -> 
 
 def _flexion_axis(direction: np.ndarray, toward: np.ndarray) -> np.ndarray:
     """The axis about which `direction` turns toward `toward` (made perpendicular to it)."""
-    d = _unit(direction)
+    d = unit(direction)
     m = np.asarray(toward, dtype=np.float64) - (np.asarray(toward) @ d) * d
-    return _unit(np.cross(d, _unit(m)))
+    return unit(np.cross(d, unit(m)))
 
 
 @functools.lru_cache(maxsize=1)
-def anatomical_hand() -> HandModel:
+def anatomical_hand() -> AnatomicalHand:
     """The MakeHuman hand as a HandModel: digits on MakeHuman's joints, capsule proxies fitted to its skin."""
     asset = read_asset()
     verts = asset["vertices"].astype(np.float64)
@@ -116,8 +137,8 @@ def anatomical_hand() -> HandModel:
     adducted = _digit("thumb", joints[0], _flexion_axis(joints[0, 3] - joints[0, 0], palmar), thumb.radii,
                       lower=(-0.3, -0.2, -0.2), upper=UPPER["thumb"], rates=(1.0, 0.7, 0.9), start=(-0.2, 0.0, 0.0))
     elbow = asset["elbow"].astype(np.float64)
-    return HandModel(digits=tuple(digits), thumb_variants=(adducted,), skin="mpfb2",
-                     forearm=tuple(float(c) for c in _unit(elbow)), elbow_at=float(np.linalg.norm(elbow)))
+    return AnatomicalHand(digits=tuple(digits), thumb_variants=(adducted,),
+                          forearm=tuple(float(c) for c in unit(elbow)), elbow_at=float(np.linalg.norm(elbow)))
 
 
 def skinned_mesh(model: HandModel, pose: HandPose) -> HandMesh:

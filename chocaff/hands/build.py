@@ -21,27 +21,16 @@ from pathlib import Path
 
 import numpy as np
 
+from chocaff._compat import moved
 from chocaff.core.atomic import write_bytes, write_json
 from chocaff.core.classes import GRASP_TYPES, HAND_SIDES
-from chocaff.hands.fit import FittedGrasp, alignment_angle, fit_grasp, grasp_metrics
+from chocaff.hands.alignment import forearm_alignment
+from chocaff.hands.arms import hand_model
+from chocaff.hands.contact import grasp_metrics
+from chocaff.hands.fit import FittedGrasp, fit_grasp
+from chocaff.hands.glb import encode_glb
 from chocaff.hands.grasps import ANGLE_TABLE_NAME, OBJECT_MAP_NAME, TABLE_NAME, bundled_id
-from chocaff.hands.model import DIGITS, default_hand, encode_glb, mirror_y
-
-#: The arm of the bundled grasps and of grasps fitted to a user's containers.
-DEFAULT_HAND = "anatomical"
-HANDS = ("anatomical", "procedural")
-
-
-def hand_model(name: str = DEFAULT_HAND):
-    """The hand model by name: `anatomical` (MakeHuman / MPFB2, CC0, skinned; the default) or `procedural`
-    (the box-and-capsule arm of chocaff 0.2, kept to rebuild old grasp folders)."""
-    if name == "procedural":
-        return default_hand()
-    if name != "anatomical":
-        raise ValueError(f"unknown hand model {name!r} (expected {' or '.join(HANDS)})")
-    from chocaff.hands.anatomy import anatomical_hand
-
-    return anatomical_hand()
+from chocaff.hands.model import DIGITS, HandModel, mirror_y
 
 #: Realistic skin tones (sRGB, 0..1), light to dark; a grasp takes one by its object and type.
 SKIN_TONES: tuple[tuple[float, float, float], ...] = (
@@ -82,7 +71,8 @@ def _r(x: float, nd: int = 6) -> float:
     return float(round(float(x), nd)) + 0.0
 
 
-def grasp_rows(object_id: int, container, category, *, model=None, symmetric: bool = True) -> list[BuiltGrasp]:
+def grasp_rows(object_id: int, container, category, *, model: HandModel | None = None,
+               symmetric: bool = True) -> list[BuiltGrasp]:
     """The six grasps of one container (3 types x right/left), fitted and encoded.
 
     `symmetric`: the container is its own mirror image across the xz plane (the library's are), so a left
@@ -109,10 +99,10 @@ def grasp_rows(object_id: int, container, category, *, model=None, symmetric: bo
             else:
                 verts, faces = mirror_y(fit.vertices, fit.faces)
                 arm = fit.arm_direction * np.array([1.0, -1.0, 1.0])
-                metrics = grasp_metrics(container, verts, fit.fingertips, skinned=model.skin is not None)
+                metrics = grasp_metrics(container, verts, fit.fingertips, rule=model.contact_rule)
             gid = bundled_id(object_id, side, t)
             tone = skin_tone(object_id, t)
-            angle = alignment_angle(arm, side_name, target_offset(object_id, t))
+            angle = forearm_alignment(arm, side_name, target_offset(object_id, t))
             verts32 = np.asarray(verts, dtype=np.float32)
             glb = encode_glb(verts32, faces, tone, name=f"grasp_{gid:04d}")
             row = {
@@ -142,17 +132,14 @@ def grasp_rows(object_id: int, container, category, *, model=None, symmetric: bo
     return out
 
 
-def write_tables(out: Path, rows: list[dict], model, extra: dict | None = None) -> None:
+def write_tables(out: Path, rows: list[dict], model: HandModel, extra: dict | None = None) -> None:
     """The three CHOC-layout tables of a grasp folder (written after its meshes, so an interrupted build keeps
     the previous tables)."""
     rows.sort(key=lambda r: r["id"])
-    hand = {"hand_length_m": _r(model.hand_length, 4), "forearm_length_m": _r(model.elbow_at, 3), "arm_length_m": _r(model.arm_sections[-1][0], 3)}
-    if model.skin is not None:
-        from chocaff.hands.anatomy import arm_reach
-
-        hand = {"model": "MakeHuman / MPFB2 arm (CC0-1.0), linear blend skinning (chocaff.hands.anatomy)",
-                "hand_length_m": _r(model.hand_length, 4), "forearm_length_m": _r(model.elbow_at, 3),
-                "arm_length_m": _r(arm_reach(), 3)}
+    hand = {"hand_length_m": _r(model.hand_length, 4), "forearm_length_m": _r(model.elbow_at, 3),
+            "arm_length_m": _r(model.arm_length, 3)}
+    if model.description is not None:
+        hand["model"] = model.description
     write_json(out / OBJECT_MAP_NAME, {str(r["id"]): r["object_id"] for r in rows})
     write_json(out / ANGLE_TABLE_NAME, {str(r["id"]): r["alignment_angle"] for r in rows})
     write_json(out / TABLE_NAME, {"generator": "chocaff build-grasps", "numbering": NUMBERING, "hand": hand,
@@ -164,7 +151,7 @@ def build_grasp_folder(
     object_ids: Iterable[int] | None = None,
     *,
     progress: Callable[[int, str], None] | None = None,
-    model=None,
+    model: HandModel | None = None,
 ) -> list[dict]:
     """Fit and write all grasps of the bundled library into `out` (e.g. cad_labels/grasps).
 
@@ -186,3 +173,8 @@ def build_grasp_folder(
             progress(oid, gen.name)
     write_tables(out, rows, model)
     return rows
+
+
+# 0.2 chose the arm here: `hand_model`, HANDS and DEFAULT_HAND are chocaff.hands.arms' now (answering for one
+# release, with a warning).
+__getattr__ = moved(__name__, "chocaff.hands.arms")

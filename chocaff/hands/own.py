@@ -28,7 +28,7 @@ CACHE_SUFFIX = ".grasps"
 def cache_folder(usd: Path, assigned_id: "int | None" = None, hand: str | None = None) -> Path:
     """Where the grasps of this exact file, fitted with this hand model, live (content-addressed;
     `assigned_id`: the id a run gave a file that records none)."""
-    from chocaff.hands.build import DEFAULT_HAND
+    from chocaff.hands.arms import DEFAULT_HAND
 
     usd = Path(usd)
     digest = hashlib.sha256(usd.read_bytes()).hexdigest()
@@ -41,7 +41,8 @@ def own_grasps(usd: Path, object_id: int, *, assigned: bool = False, hand: str |
     the file records no id and `object_id` was given by the run). Raises ValueError (naming the object) when
     some grasp type meets no contact rule."""
     from chocaff.core.atomic import write_bytes
-    from chocaff.hands.build import grasp_rows, hand_model, write_tables
+    from chocaff.hands.arms import hand_model
+    from chocaff.hands.build import grasp_rows, write_tables
     from chocaff.mesh.usd_io import read_labelled_usd
 
     usd = Path(usd)
