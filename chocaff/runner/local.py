@@ -18,13 +18,19 @@ import time
 import traceback
 from collections import deque
 from dataclasses import dataclass, field
-from typing import Any, Sequence
+from typing import TYPE_CHECKING, Sequence
 
 from chocaff.core.errors import ChocaffError
 from chocaff.runner.attempt import process_one
 from chocaff.runner.records import Failure, FrameJob, FrameOutcome, OnOutcome
 from chocaff.runner.shards import chunks
 from chocaff.runner.signals import StopFlag
+
+if TYPE_CHECKING:
+    from multiprocessing.connection import Connection
+    from multiprocessing.process import BaseProcess
+    from multiprocessing.queues import Queue
+    from multiprocessing.synchronize import Event
 
 
 def run_inprocess(job: FrameJob, indices: Sequence[str], flag: StopFlag, on_outcome: OnOutcome) -> None:
@@ -39,7 +45,7 @@ def run_inprocess(job: FrameJob, indices: Sequence[str], flag: StopFlag, on_outc
         job.teardown()
 
 
-def _worker_main(wid: int, job_bytes: bytes, inq: Any, conn: Any, stop: Any) -> None:
+def _worker_main(wid: int, job_bytes: bytes, inq: Queue, conn: Connection, stop: Event) -> None:
     """A local worker: set the job up once, then draw the chunks the driver sends.
 
     Results go back over a pipe with synchronous sends (not a Queue, whose feeder
@@ -98,9 +104,9 @@ def _worker_main(wid: int, job_bytes: bytes, inq: Any, conn: Any, stop: Any) -> 
 @dataclass
 class _Worker:
     wid: int
-    proc: Any
-    inq: Any
-    conn: Any  # the driver's end of the result pipe
+    proc: BaseProcess
+    inq: Queue
+    conn: Connection  # the driver's end of the result pipe
     outstanding: dict[int, list[str]] = field(default_factory=dict)  # chunk id -> frames not yet reported
     ready: bool = False
     exited: bool = False
