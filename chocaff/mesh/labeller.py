@@ -33,7 +33,7 @@ rests on it), but the inner half of a rounded rim lies under the lid and sees
 only the lid and the cavity, so the rays call it contain. `rim_faces` gives it
 back: cavity faces whose material-outward normal points within 45 degrees of the
 nearest lid piece's outward normal, at most 0.3 local wall thicknesses below the
-lid, and connected to graspable surface. This is chocaff.mesh.library's construction
+lid, and connected to graspable surface. This is chocaff.mesh.revolve's construction
 rule (`rim_boundary`) seen from the mesh: contain starts at the rim's inner
 edge, where the surface turns down into the cavity. The lid is lifted a hair
 (half the probe offset) off the hull, so that hull facets lying on the rim's
