@@ -126,7 +126,7 @@ def test_runner_says_when_it_runs_without_the_lock(tmp_path, monkeypatch):
     import fcntl
 
     from chocaff.render import report
-    from chocaff.runner.engine import run_frames
+    from chocaff.runner.driver import run_frames
     from runner_jobs import NoiseJob, names
 
     def no_lock(fd, op):
@@ -141,7 +141,7 @@ def test_runner_says_when_it_runs_without_the_lock(tmp_path, monkeypatch):
 
 
 def test_runner_lock_refuses_a_second_run(tmp_path):
-    from chocaff.runner.engine import Journal
+    from chocaff.runner.journal import Journal
 
     first = Journal(tmp_path, "f", resume=True)
     try:
@@ -180,7 +180,10 @@ def test_cli_and_api_share_the_render_defaults():
 @pytest.mark.parametrize("old, new, name", [
     ("chocaff.poses", "chocaff.choc.poses", "read_annotation"),
     ("chocaff.render_new", "chocaff.render.new", "run_new_full"),
-    ("chocaff.runner", "chocaff.runner.engine", "run_frames"),
+    ("chocaff.runner", "chocaff.runner.driver", "run_frames"),
+    ("chocaff.runner.engine", "chocaff.runner.driver", "run_frames"),  # 0.2's module, split by job
+    ("chocaff.runner.engine", "chocaff.runner.records", "FrameOutcome"),
+    ("chocaff.runner.engine", "chocaff.runner.seeds", "frame_rng"),
     ("chocaff.hands", "chocaff.hands.model", "DIGITS"),
     ("chocaff.dataset", "chocaff.dataset.reader", "read_kind"),
     ("chocaff.classes", "chocaff.core.classes", "Affordance"),
@@ -197,6 +200,24 @@ def test_old_import_paths_warn_and_give_the_same_object(old, new, name, monkeypa
         module = importlib.import_module(old)
         assert getattr(module, name) is target
     assert any(issubclass(w.category, DeprecationWarning) and new in str(w.message) for w in caught)
+
+
+@pytest.mark.parametrize("old, name, new, new_name", [
+    ("chocaff.hands.model", "encode_glb", "chocaff.hands.glb", "encode_glb"),
+    ("chocaff.hands.model", "default_hand", "chocaff.hands.procedural", "procedural_hand"),
+    ("chocaff.hands", "default_hand", "chocaff.hands.procedural", "procedural_hand"),
+    ("chocaff.hands.fit", "penetration_depths", "chocaff.hands.contact", "penetration_depths"),
+    ("chocaff.hands.fit", "alignment_angle", "chocaff.hands.alignment", "forearm_alignment"),
+    ("chocaff.hands.build", "HANDS", "chocaff.hands.arms", "HANDS"),
+    ("chocaff.mesh.library", "SPECS", "chocaff.mesh.catalogue", "SPECS"),
+    ("chocaff.mesh.library", "profile", "chocaff.mesh.revolve", "profile"),
+])
+def test_names_a_split_module_gave_away_warn_and_give_the_new_object(old, name, new, new_name):
+    import importlib
+
+    target = getattr(importlib.import_module(new), new_name)
+    with pytest.warns(DeprecationWarning, match=new):
+        assert getattr(importlib.import_module(old), name) is target
 
 
 def test_renderers_import_nothing_from_chocaff():

@@ -33,7 +33,7 @@ rests on it), but the inner half of a rounded rim lies under the lid and sees
 only the lid and the cavity, so the rays call it contain. `rim_faces` gives it
 back: cavity faces whose material-outward normal points within 45 degrees of the
 nearest lid piece's outward normal, at most 0.3 local wall thicknesses below the
-lid, and connected to graspable surface. This is chocaff.mesh.library's construction
+lid, and connected to graspable surface. This is chocaff.mesh.revolve's construction
 rule (`rim_boundary`) seen from the mesh: contain starts at the rim's inner
 edge, where the surface turns down into the cavity. The lid is lifted a hair
 (half the probe offset) off the hull, so that hull facets lying on the rim's
@@ -363,7 +363,7 @@ def rim_faces(
     Why: the rim (the top joining the outer and the inner wall) is graspable, a
     hand rests on it, but its inner half lies under the lid and sees only the lid
     and the cavity, so the rays call it contain. The rim is told apart from the
-    cavity as in chocaff.mesh.library.rim_boundary: a rim face's material-outward
+    cavity as in chocaff.mesh.revolve.rim_boundary: a rim face's material-outward
     normal (towards its cavity side, winding is not trusted) points within
     `rim_max_angle_deg` of the nearest lid piece's outward normal, the face lies
     at most `rim_max_depth` times the local wall thickness below the lid (the

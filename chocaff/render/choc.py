@@ -22,7 +22,7 @@ import json
 import struct
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import TYPE_CHECKING, Any, Mapping, Sequence
 
 import cv2
 import numpy as np
@@ -45,6 +45,9 @@ from chocaff.choc.poses import (
     pose_fields,
     read_annotation,
 )
+
+if TYPE_CHECKING:
+    from chocaff.runner.records import RunResult
 
 FILE_MODES = ("link", "copy", "none")
 DEFAULT_QC_THRESHOLD = defaults.QC_THRESHOLD
@@ -268,7 +271,7 @@ class ChocFrameJob:
     # ---------------------------------------------------------------- one frame
 
     def process(self, index: str):
-        from chocaff.runner.engine import FrameOutcome
+        from chocaff.runner.records import FrameOutcome
         from renderers.label_renderer import RenderItem
 
         cfg = self.config
@@ -423,7 +426,7 @@ def build_config(
 
 @dataclass(frozen=True)
 class ChocRun:
-    result: Any  # chocaff.runner.engine.RunResult
+    result: "RunResult"
     summary: dict[str, Any]
 
 
@@ -441,7 +444,7 @@ def run_choc(
     """Render every frame, then write split manifests, report.json and the dataset card."""
     from chocaff.render import report
     from chocaff.dataset.manifest import write_dataset_card, write_split_manifests
-    from chocaff.runner.engine import run_frames
+    from chocaff.runner.driver import run_frames
 
     out = config.out  # run_frames creates it, or refuses it in one line
     names = [index_name(i) for i in indices]

@@ -17,7 +17,7 @@ table points at a file in the root:
     extra/grasps/graspId_2_objectId.json               {"<grasp id>": object id}
     extra/grasps/mapping_graspID_2_changeAngle.json    {"<grasp id>": alignment angle, radians}
 
-Meshes are stored exactly as the grasp meshes are (`chocaff.hands.model.encode_glb`:
+Meshes are stored exactly as the grasp meshes are (`chocaff.hands.glb.encode_glb`:
 positions in the object frame, z up), so object and hand line up when both are
 loaded the same way. The tables' dimensions are measured on the mesh, the same
 numbers the NOCS maps are normalised with (`object_dims`).
@@ -112,7 +112,7 @@ def write_extra(out: Path, meshes: Mapping[int, Any], grasp_dir: Path, grasps: M
     from chocaff.choc.tables import ANGLE_TABLE, GRASP_TABLE, OBJECT_MAP, OBJECT_TABLE
     from chocaff.core.images import sha256_bytes, sha256_file
     from chocaff.core.jsonio import read_json
-    from chocaff.hands.model import encode_glb
+    from chocaff.hands.glb import encode_glb
 
     extra = Path(out) / "mixed-reality" / "extra"
     written: dict[str, str] = {}

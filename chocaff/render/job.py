@@ -21,14 +21,14 @@ if TYPE_CHECKING:
     from chocaff.render.describe import FrameDescriber
     from chocaff.render.inputs import RunInputs
     from chocaff.render.raster import RasterBackend
-    from chocaff.runner.engine import FrameOutcome
+    from chocaff.runner.records import FrameOutcome
     from chocaff.scene.environment import EnvironmentCache
     from chocaff.scene.frame import FrameDescription
     from renderers.label_renderer import LabelRenderer
 
 
 class NewFrameJob:
-    """The runner's FrameJob for new data (`chocaff.runner.engine.FrameJob`)."""
+    """The runner's FrameJob for new data (`chocaff.runner.records.FrameJob`)."""
 
     def __init__(self, config: "RenderConfig", out: Path, inputs: "RunInputs", *, cycles_threads: int = 0) -> None:
         self.config = config
@@ -111,7 +111,7 @@ class NewFrameJob:
 
     def process(self, index: str) -> "FrameOutcome":
         from chocaff.render.frame_files import write_frame
-        from chocaff.runner.engine import FrameOutcome
+        from chocaff.runner.records import FrameOutcome
         from chocaff.scene.look import compose
 
         frame, views = self.describer.describe(index)

@@ -20,7 +20,7 @@ from chocaff.render.inputs import RunInputs, resolve_inputs, write_extra_tables
 from chocaff.render.job import NewFrameJob
 
 if TYPE_CHECKING:
-    from chocaff.runner.engine import RunResult
+    from chocaff.runner.records import RunResult
 
 
 @dataclass(frozen=True)
@@ -40,7 +40,7 @@ def run_new_full(config: RenderConfig, options: RunOptions = RunOptions()) -> Ne
     from chocaff.core.paths import check_output_dir, make_output_dir, refuse_linked_folders
     from chocaff.dataset.manifest import write_dataset_card, write_split_manifests
     from chocaff.render import report
-    from chocaff.runner.engine import run_frames
+    from chocaff.runner.driver import run_frames
 
     out = check_output_dir(Path(options.out).resolve())
     inputs = resolve_inputs(config)
