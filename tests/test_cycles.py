@@ -40,6 +40,8 @@ SMALL = CHOC_INTRINSICS.with_size(80, 60)
 #: CHOC's focal lengths, the principal point moved off the centre and fy shortened 4%: every part of the
 #: Blender camera mapping (lens, shift_x, shift_y, pixel aspect) changes the silhouettes.
 OFF_CENTRE = Intrinsics(fx=605.408875, fy=580.0, cx=291.5, cy=262.25, width=640, height=480)
+#: A narrow view filling 80x60 pixels with a 0.1 m sphere 0.6 m away (33 px radius).
+SPHERE_VIEW = Intrinsics(fx=200.0, fy=200.0, cx=40.0, cy=30.0, width=80, height=60)
 GLASS, BOX = 29, 0  # a clear glass cup and a cereal box of the bundled library
 BACKGROUNDS = ("000000.png", "000003.png")
 #: The runs' frames (one per object and photo): box held, box standing, glass held twice.
@@ -302,7 +304,7 @@ def _map_frame(tmp_path: Path, env: np.ndarray, yaw_deg: float, material: dict):
     pose[2, 3] = -0.6
     sphere = FrameMesh(f"object:sphere:{material['kind']}", "object", trimesh.creation.icosphere(3, radius=0.1), pose,
                        1, material=material)
-    return _frame([sphere], light), EnvironmentCache(hdris=[hdri])
+    return _frame([sphere], light, k=SPHERE_VIEW), EnvironmentCache(hdris=[hdri])
 
 
 def _both(frame, environments) -> dict[str, np.ndarray]:
@@ -372,7 +374,8 @@ AGREE_BACKGROUNDS = ("000003.png", "000016.jpg")
 def test_raster_and_cycles_give_the_object_and_arm_the_same_light(tmp_path):
     """The same frames drawn by both backends (no camera effects or colour jitter, which are the same draws
     for both): per frame, the object's and the arm's mean linear colour agree within a factor 1.5 in luminance
-    and 0.03 in red and blue share, on at least 80% of the frames without glass."""
+    and 0.03 in red and blue share, on at least 80% of the frames without glass (before one frame description,
+    Cycles lit every frame with two flat lamps and the photo's mean colour: 0 of these frames agreed)."""
     from chocaff.core.colour import LUMA
 
     look = Look.from_options("environment", True, "none")
@@ -388,14 +391,16 @@ def test_raster_and_cycles_give_the_object_and_arm_the_same_light(tmp_path):
             frame, views = job.describer.describe(spec.index)
             if frame.has_glass:
                 continue
-            raster = job.backend(replace(frame, meshes=frame.meshes)).layers(frame, views) if not frame.has_glass \
-                else None
+            raster = job.backend(frame).layers(frame, views)
             cycles = job.cycles_backend().layers(frame, views)
             ok = True
             for inst in (1, 2):
                 import cv2
 
-                sel = cv2.erode((views.instance == inst).astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
+                # the object's outer (graspable) surface: inside a cup a path tracer's interreflections saturate the
+                # colour (measured +0.06 red share in red cups), which no rasteriser without global light draws
+                region = (views.labels == 1) & (views.instance == 1) if inst == 1 else views.instance == 2
+                sel = cv2.erode(region.astype(np.uint8), np.ones((3, 3), np.uint8)) > 0
                 if sel.sum() < 20:
                     continue
                 r, c = _linear(raster.rgba, sel), _linear(cycles.rgba, sel)

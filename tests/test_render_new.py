@@ -63,7 +63,8 @@ def generated(tmp_path_factory):
     lib, gdir = build_assets(root / "assets")
     cfg = RenderConfig(seed=5, frames_per_pair=2, table_top_fraction=0.25, objects=lib, grasps=gdir,
                        background_names=("000000.png", "000001.png", "000002.png"),
-                       second_hand=False)  # the second arm: tests/test_clutter.py
+                       distractors=False, second_hand=False)  # clutter: tests/test_clutter.py (a CHOC root
+    # cannot carry it, so `render --choc` reproduces the labels only where no distractor hides the object)
     run = run_new_full(cfg, RunOptions(out=root / "out", workers=1, progress=False, contact_sheet=True))
     return cfg, run, lib, gdir, root / "out"
 

@@ -55,8 +55,10 @@ DEVICES = ("CPU", "CUDA", "OPTIX", "HIP", "ONEAPI", "METAL")
 REPRODUCIBILITY = "bitwise for the same bpy build, CPU type and thread count; not across CPU types or on GPUs"
 #: Shadow-catcher smoothing (Gaussian sigma) in pixels at 640 px width; the pass stays noisy after denoising.
 SHADOW_SIGMA_640 = 2.0
-#: Skin: Principled subsurface (Christensen-Burley radii per channel, metres at scale 1).
-SKIN_SUBSURFACE = {"weight": 1.0, "radius": (1.0, 0.35, 0.2), "scale_m": 0.004}
+#: Skin: Principled subsurface (radii per channel, metres at scale 1). A quarter of the diffuse light scatters
+#: under the skin: enough for its translucency at the fingers' edges; at full weight the arm came out 7-10% darker
+#: and 0.02-0.04 redder in red share than the raster path draws the same skin under the same light.
+SKIN_SUBSURFACE = {"weight": 0.25, "radius": (1.0, 0.35, 0.2), "scale_m": 0.004}
 SKIN_TONE_VARIATION = {"amount": 0.35, "scale": 60.0}
 #: The raster shader's Fresnel at normal incidence for every opaque dielectric is 0.04, which is IOR 1.5: skin
 #: and cloth take it too, so both backends reflect the same share of the light (glass keeps its own IOR).
@@ -90,8 +92,8 @@ class CyclesOptions:
 
 def principled(surface: "Surface", *, skin: bool = False) -> dict[str, Any]:
     """A resolved surface (`chocaff.scene.materials`, as the raster path draws it) as Principled BSDF inputs
-    (pure). Glass: full transmission at the material's IOR, a near-white body with its tint; ceramic: a glaze
-    coat; skin: subsurface with a low-frequency tone variation."""
+    (pure). Glass: full transmission at the material's IOR, a near-white body with its tint; skin: subsurface
+    with a low-frequency tone variation."""
     out: dict[str, Any] = {"base_color": [float(c) for c in surface.base_colour], "roughness": float(surface.roughness),
                            "metallic": float(surface.metallic), "ior": float(surface.ior)}
     if skin:
@@ -99,9 +101,7 @@ def principled(surface: "Surface", *, skin: bool = False) -> dict[str, Any]:
     elif surface.kind == "glass":
         out.update(transmission=1.0, roughness=min(float(surface.roughness), 0.05),
                    base_color=[float(min(1.0, 0.15 + c)) for c in surface.tint])  # near-white body, tint kept
-    elif surface.kind == "ceramic":
-        out["coat"] = 0.6  # glaze
-    return out
+    return out  # ceramic's glaze is its low roughness (chocaff.scene.materials), as the raster path draws it
 
 
 def appearance_materials(item: FrameMesh, name: str) -> tuple[dict[str, np.ndarray], list[dict], dict[str, np.ndarray]]:
