@@ -62,16 +62,28 @@ for _name in COMMAND_MODULES:
     importlib.import_module(f"chocaff.commands.{_name}").register(app)
 
 
+#: OSErrors that are the machine's state, not a bug: one line, never a traceback.
+_FULL = (errno.ENOSPC, errno.EDQUOT)
+_DENIED = (errno.EACCES, errno.EPERM, errno.EROFS)
+
+
 def main(argv: "list[str] | None" = None) -> None:
+    from chocaff.core import invocation
+
+    invocation.record(sys.argv[1:] if argv is None else argv)
     try:
         app(args=argv, prog_name="chocaff", standalone_mode=True)
     except USER_ERRORS as exc:
         typer.echo(f"error: {exc}", err=True)
         sys.exit(1)
     except OSError as exc:
-        if exc.errno not in (errno.ENOSPC, errno.EDQUOT):
+        if exc.errno in _FULL:
+            # Every write is atomic (temporary file, then rename), so nothing is half-written.
+            typer.echo(f"error: {exc.filename or 'output'}: disk full ({exc.strerror}); nothing is half-written: "
+                       "free some space and run the same command again", err=True)
+        elif exc.errno in _DENIED:  # commands check their outputs up front; this catches what changed since
+            typer.echo(f"error: {exc.filename or 'output'}: cannot write ({exc.strerror}); nothing is half-written",
+                       err=True)
+        else:
             raise
-        # Every write is atomic (temporary file, then rename), so nothing is half-written.
-        typer.echo(f"error: {exc.filename or 'output'}: disk full ({exc.strerror}); nothing is half-written: "
-                   "free some space and run the same command again", err=True)
         sys.exit(1)

@@ -41,9 +41,11 @@ def atomic_path(path: "str | Path") -> Iterator[Path]:
         # mkstemp creates 0600 files; outputs get the usual umask-derived mode, like open() would give.
         os.chmod(tmp_path, _FILE_MODE)
         os.replace(tmp_path, path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
+        if isinstance(exc, OSError) and exc.filename is None:
+            exc.filename = str(path)  # a failed write() names no file: say which one (e.g. "disk full while writing X")
         raise
 
 
@@ -88,12 +90,18 @@ def link_or_write(src: "str | Path", data: bytes, dst: "str | Path") -> None:
     """
     dst = Path(dst)
     dst.parent.mkdir(parents=True, exist_ok=True)
+    with contextlib.suppress(OSError):
+        if not dst.is_symlink() and os.path.samefile(src, dst):
+            return  # already that file: rename(2) of one hard link onto another of the same file does nothing
+                    # and would leave the temporary link behind
     tmp = dst.with_name(f".{dst.stem}.{os.getpid():08x}.tmp{dst.suffix}")
     try:
         with contextlib.suppress(FileNotFoundError):
             tmp.unlink()
         os.link(src, tmp)
         os.replace(tmp, dst)
+        with contextlib.suppress(FileNotFoundError):
+            tmp.unlink()  # still there only when dst became the same file meanwhile (see above)
         return
     except OSError as exc:
         with contextlib.suppress(FileNotFoundError):

@@ -10,7 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from chocaff.core.errors import ChocaffError
-from chocaff.core.jsonio import read_json
+from chocaff.core.jsonio import as_integer, as_number, read_json
+from chocaff.core.limits import check_image_size
 
 
 @dataclass(frozen=True)
@@ -44,18 +45,24 @@ CHOC_INTRINSICS = Intrinsics(fx=605.408875, fy=604.509033, cx=320.0, cy=240.0, w
 def read_intrinsics(path: "str | Path") -> Intrinsics:
     """Read a camera JSON: {"fx", "fy", "cx", "cy", "width", "height"}."""
     path = Path(path)
-    data = read_json(path, "camera file", expect=dict)
+    return intrinsics_from_json(read_json(path, "camera file", expect=dict), path)
+
+
+def intrinsics_from_json(data: object, path: "str | Path | None", what: str = "camera file") -> Intrinsics:
+    """Intrinsics from a parsed camera document (a camera file, or the one a dataset card records): strict
+    number types, positive focal lengths, a size within chocaff.core.limits; one line naming `path`."""
+    if not isinstance(data, dict):
+        raise ChocaffError(f"{what} must be an object with fx, fy, cx, cy, width, height", path)
     missing = [k for k in ("fx", "fy", "cx", "cy", "width", "height") if k not in data]
     if missing:
-        raise ChocaffError(f"camera file lacks {', '.join(missing)}", path)
-    try:
-        cam = Intrinsics(float(data["fx"]), float(data["fy"]), float(data["cx"]), float(data["cy"]),
-                         int(data["width"]), int(data["height"]))
-    except (TypeError, ValueError) as exc:
-        raise ChocaffError(f"bad camera value ({exc})", path) from None
-    if min(cam.fx, cam.fy) <= 0 or min(cam.width, cam.height) <= 0:
+        raise ChocaffError(f"{what} lacks {', '.join(missing)}", path)
+    field = "camera field" if what == "camera file" else f"{what} field"
+    fx, fy, cx, cy = (as_number(data[k], path, k, field) for k in ("fx", "fy", "cx", "cy"))
+    width, height = (as_integer(data[k], path, k, field, minimum=1) for k in ("width", "height"))
+    check_image_size(width, height, "camera image size", path)
+    if min(fx, fy) <= 0:
         raise ChocaffError("focal lengths and image size must be positive", path)
-    return cam
+    return Intrinsics(fx, fy, cx, cy, width, height)
 
 
 __getattr__ = renamed(__name__, {"load_intrinsics": "read_intrinsics"})  # 0.1's verbs, for one release

@@ -157,7 +157,7 @@ def read_image(path: "str | Path", *, mode: str = "unchanged") -> np.ndarray:
 #: The most pixels chocaff decodes from one image file (100 Mpixel: a 300 MB RGB array; photos of
 #: 12000x8000 pass). The size in the header is checked first, so a small file claiming a huge image
 #: (a decompression bomb) is refused in one line before any decoding.
-MAX_IMAGE_PIXELS = 100_000_000
+from chocaff.core.limits import MAX_IMAGE_PIXELS  # noqa: E402 (the one table of limits)
 
 
 def header_size(path: "str | Path", head: bytes | None = None) -> "tuple[int, int] | None":

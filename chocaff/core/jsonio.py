@@ -76,3 +76,75 @@ def iter_jsonl(path: "str | Path", what: str = "JSON-lines file") -> Iterator[tu
             yield n, json.loads(line)
         except (json.JSONDecodeError, RecursionError) as exc:
             raise ChocaffError(f"line {n}: malformed {what} row ({exc})", path) from None
+
+
+# ---- strict field types ---------------------------------------------------------------------------
+# JSON's `true` is not the number 1, "01" is not two numbers and 12.7 is not an integer: Python's float()
+# and int() accept all three, so every field read from a user's file goes through these instead. Each
+# names the file and the field in one line ("<file>: <what> 'key': expected ..., found ...").
+
+
+def field_error(path: "str | Path | None", key: str, problem: str, what: str = "field") -> ChocaffError:
+    return ChocaffError(f"{what} {key!r}: {problem}", path)
+
+
+def as_number(value: Any, path: "str | Path | None", key: str, what: str = "field") -> float:
+    """A finite JSON number (not a boolean, not a string)."""
+    import math
+
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise field_error(path, key, f"expected a finite number, found {value!r:.60}", what)
+    return float(value)
+
+
+def as_integer(value: Any, path: "str | Path | None", key: str, what: str = "field", *, minimum: int = 0) -> int:
+    """A JSON integer (2.0 accepted as 2; not 2.5, not true, not "2"), at least `minimum`."""
+    if isinstance(value, float) and value.is_integer():
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise field_error(path, key, f"expected an integer, found {value!r:.60}", what)
+    if value < minimum:
+        raise field_error(path, key, f"must be at least {minimum}, found {value}", what)
+    return value
+
+
+def as_numbers(value: Any, n: int, path: "str | Path | None", key: str, what: str = "field") -> tuple[float, ...]:
+    """A JSON list of exactly `n` finite numbers."""
+    if not isinstance(value, list) or len(value) != n:
+        raise field_error(path, key, f"expected a list of {n} numbers, found {value!r:.60}", what)
+    return tuple(as_number(v, path, key, what) for v in value)
+
+
+def as_bool(value: Any, path: "str | Path | None", key: str, what: str = "field") -> bool:
+    if not isinstance(value, bool):
+        raise field_error(path, key, f"expected true or false, found {value!r:.60}", what)
+    return value
+
+
+def as_str(value: Any, path: "str | Path | None", key: str, what: str = "field") -> str:
+    if not isinstance(value, str):
+        raise field_error(path, key, f"expected a string, found {value!r:.60}", what)
+    return value
+
+
+def dataclass_fields(cls: type, doc: Any, path: "str | Path | None", what: str = "field") -> dict[str, Any]:
+    """The keys of `doc` that are fields of dataclass `cls`, each checked against the field's declared type
+    (int, float, str, bool, or one of those `| None`); other field types pass unchecked. For records
+    rebuilt from files people pass around (a run's config inside its checkpoint)."""
+    import dataclasses
+
+    if not isinstance(doc, dict):
+        raise ChocaffError(f"{what}s must be an object, got {type(doc).__name__}", path)
+    checks = {"int": lambda v, k: as_integer(v, path, k, what, minimum=-(1 << 63)),
+              "float": lambda v, k: as_number(v, path, k, what), "bool": lambda v, k: as_bool(v, path, k, what),
+              "str": lambda v, k: as_str(v, path, k, what)}
+    out = {}
+    for f in dataclasses.fields(cls):
+        if f.name not in doc:
+            continue
+        kind = str(f.type).replace(" ", "")
+        optional = kind.endswith("|None")
+        value = doc[f.name]
+        check = checks.get(kind.removesuffix("|None"))
+        out[f.name] = value if check is None or (optional and value is None) else check(value, f.name)
+    return out

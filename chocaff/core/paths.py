@@ -28,13 +28,11 @@ def safe_name(name: object, what: str, source: "str | Path | None") -> str:
     return name
 
 
-def inside(root: "str | Path", rel: object, *, source: "str | Path", row: "str | None" = None) -> Path:
-    """`root / rel` for a relative path read from a data file; refuses anything that leaves `root`.
-
-    Refused, with one line naming `source` (the file the path came from) and `row` (for example
-    "line 12 (frame 000012), rgb"): non-strings, empty paths, absolute paths, '..' parts, and paths
-    whose real location (symbolic links followed) is outside the real root.
-    """
+def relative_parts(rel: object, *, source: "str | Path", row: "str | None" = None,
+                   root: "str | Path" = "the dataset") -> tuple[str, ...]:
+    """The parts of a relative path read from a data file, checked without touching the disk (cheap enough
+    for every row of a manifest as it is read): refused, with one line naming `source` and `row`, are
+    non-strings, empty paths, absolute paths (POSIX or Windows) and '..' parts."""
     where = f"{row}: " if row else ""
     if not isinstance(rel, str) or not rel.strip() or "\x00" in rel:
         raise ChocaffError(f"{where}path {rel!r} is not a relative file path", source)
@@ -42,8 +40,19 @@ def inside(root: "str | Path", rel: object, *, source: "str | Path", row: "str |
     if parts.is_absolute() or re.match(r"[A-Za-z]:", rel) or ".." in parts.parts:
         raise ChocaffError(f"{where}path {rel!r} leaves the root (absolute or '..'); "
                            f"paths must stay inside {root}", source)
+    return parts.parts
+
+
+def inside(root: "str | Path", rel: object, *, source: "str | Path", row: "str | None" = None) -> Path:
+    """`root / rel` for a relative path read from a data file; refuses anything that leaves `root`.
+
+    Refused, with one line naming `source` (the file the path came from) and `row` (for example
+    "line 12 (frame 000012), rgb"): what `relative_parts` refuses, and paths whose real location
+    (symbolic links followed) is outside the real root.
+    """
+    where = f"{row}: " if row else ""
     root = Path(root)
-    full = root.joinpath(*parts.parts)
+    full = root.joinpath(*relative_parts(rel, source=source, row=row, root=root))
     real_root = os.path.realpath(root)
     real = os.path.realpath(full)
     if real != real_root and not real.startswith(real_root.rstrip(os.sep) + os.sep):
@@ -71,6 +80,22 @@ def refuse_linked_folders(root: "str | Path") -> None:
                            "link inside its output folder: remove the link or choose another output folder", links[0])
 
 
+def refuse_linked_path(root: "str | Path", path: "str | Path") -> Path:
+    """`path` (a folder chocaff writes below `root`, e.g. a grasp cache beside a user's container) when no
+    folder from `root` down to it is a symbolic link; else one line naming the link. Cheaper than
+    `refuse_linked_folders` where `root` is the user's own folder, whose other links are none of chocaff's
+    business: only the folders chocaff itself made and writes into are checked."""
+    root, path = Path(root), Path(path)
+    rel = path.relative_to(root)
+    here = root
+    for part in rel.parts:
+        here = here / part
+        if here.is_symlink():
+            raise ChocaffError(f"is a symbolic link to {os.readlink(here)}; chocaff never reads or writes its own "
+                               "files through a link it did not make: remove the link", here)
+    return path
+
+
 def check_output_dir(path: "str | Path", option: str = "--out") -> Path:
     """Refuse, before any work starts, an output folder that cannot be one; creates nothing.
 
@@ -96,12 +121,14 @@ def check_output_dir(path: "str | Path", option: str = "--out") -> Path:
 
 
 def make_output_dir(path: "str | Path", option: str = "--out") -> Path:
-    """check_output_dir, then create the folder (one line, not a traceback, if that still fails)."""
+    """check_output_dir, then create the folder (one line, not a traceback, if that still fails), then
+    refuse_linked_folders: every command that writes a folder tree makes it here."""
     path = check_output_dir(path, option)
     try:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ChocaffError(f"{option}: cannot create the folder ({exc.strerror or type(exc).__name__})", path) from None
+    refuse_linked_folders(path)  # an output folder that already exists may hold links planted by others
     return path
 
 
@@ -114,5 +141,8 @@ def check_output_file(path: "str | Path", option: str = "--out") -> Path:
     existing = next((p for p in path.parents if p.exists() or p.is_symlink()), None)
     if existing is not None and not existing.is_dir():
         raise ChocaffError(f"{option}: lies under {existing}, which is a file", path)
-    check_output_dir(path.parent, option)
+    try:
+        check_output_dir(path.parent, option)
+    except ChocaffError as exc:
+        raise ChocaffError(exc.problem, path) from None  # named by the file that cannot be written
     return path
