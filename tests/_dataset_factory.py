@@ -109,3 +109,26 @@ backgrounds = "all"
 [[drop]]
 objects = [33]
 """
+
+
+def tamper_rows(root: Path, split: str, change) -> None:
+    """Edit a split's manifest rows as an attacker would and re-sign them (the card's manifest sha256s), so
+    only the rows' content can give the attack away. Rows are read raw (`change` gets and returns JSON
+    dicts): chocaff's own reader refuses rows that leave the dataset, which is what the tests check."""
+    import json
+
+    from chocaff.dataset.manifest import FrameRecord, dataset_card
+    from chocaff.dataset.protocol import read_protocol
+    from chocaff.core.atomic import write_json, write_jsonl
+
+    def raw(s: str) -> list[dict]:
+        path = root / s / "manifest.jsonl"
+        return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+    write_jsonl(root / split / "manifest.jsonl", [change(r) for r in raw(split)])
+    card = json.loads((root / "dataset.json").read_text())
+    proto = read_protocol(card["protocol"]["name"]) if isinstance(card.get("protocol"), dict) else None
+    records = [FrameRecord.from_json(r) for s in card["splits"] for r in raw(s)]
+    new = dataset_card(root, protocol=proto, records=records, config=card["config"], seed=card["seed"],
+                       splits=card["splits"])
+    write_json(root / "dataset.json", {**card, "sha256": new["sha256"]})

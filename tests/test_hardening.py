@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from _dataset_factory import build_dataset
+from _dataset_factory import build_dataset, tamper_rows
 from chocaff.cli import app
 from chocaff.core.errors import USER_ERRORS, ChocaffError
 from chocaff.dataset.manifest import (
@@ -107,24 +107,10 @@ def test_crafted_checkpoint_is_refused_and_its_payload_never_runs(tmp_path: Path
 # --------------------------------------------------------------------------- 2. paths stay inside their root
 
 
-def _rewrite_rows(root: Path, split: str, change) -> None:
-    """Edit manifest rows and re-sign them (new manifest sha in the card), as an attacker would."""
-    rows = read_manifest(root / split / "manifest.jsonl")
-    rows = [change(r) for r in rows]
-    write_manifest(root / split / "manifest.jsonl", rows)
-    card = read_dataset_card(root)
-    from chocaff.dataset.protocol import read_protocol
-
-    all_rows = [r for s in card["splits"] for r in read_manifest(root / s / "manifest.jsonl")]
-    write_dataset_card(root, protocol=read_protocol("choc_aff"), records=all_rows, config=card["config"], seed=card["seed"])
-
-
-def _escaping_row(r: FrameRecord) -> FrameRecord:
-    import dataclasses
-
-    if r.index != "000001":
+def _escaping_row(r: dict) -> dict:
+    if r["index"] != "000001":
         return r
-    return dataclasses.replace(r, files={**r.files, "rgb": "training/../../secret.png"})
+    return {**r, "files": {**r["files"], "rgb": "training/../../secret.png"}}
 
 
 def test_manifest_row_leaving_the_dataset_is_refused_by_every_reader(tmp_path: Path) -> None:
@@ -132,7 +118,7 @@ def test_manifest_row_leaving_the_dataset_is_refused_by_every_reader(tmp_path: P
     build_dataset(root)
     secret = tmp_path / "box" / "secret.png"
     shutil.copy(root / "training" / "rgb" / "000001.png", secret)
-    _rewrite_rows(root, "training", _escaping_row)
+    tamper_rows(root, "training", _escaping_row)
     before = sorted(p.name for p in (tmp_path / "box").iterdir())
 
     res = _cli(["split", str(root), "--protocol", "default"])

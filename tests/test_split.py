@@ -38,7 +38,9 @@ def test_resplit_with_another_protocol(tmp_path, monkeypatch):
     assert not (root / "training").exists() and not (root / "validation").exists()
     assert (root / "dropped" / "manifest.jsonl").is_file() and (root / "dropped" / "rgb" / "000004.png").is_file()
     assert (root / "report.json").is_file()
-    assert sorted(p.name for p in root.iterdir()) == ["README.md", "dataset.json", "dropped", "heldout", "report.json", "train"]
+    # (.chocaff-journal/ holds the output-folder lock every in-place command takes: chocaff.core.folder_lock)
+    assert sorted(p.name for p in root.iterdir() if p.name != ".chocaff-journal") == [
+        "README.md", "dataset.json", "dropped", "heldout", "report.json", "train"]
 
     # and back to CHOC-AFF: the dropped frame returns, the layout equals a fresh build byte for byte
     res = _run("split", root, "--protocol", "choc_aff")

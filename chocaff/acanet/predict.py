@@ -46,7 +46,7 @@ def read_model(run: "str | Path", which: str = "best", device: str = "auto") -> 
     path = checkpoint_path(run, which)
     dev = resolve_device(device)
     ck = read_checkpoint(path, map_location=dev)
-    cfg = TrainConfig.from_json(ck["config"])
+    cfg = TrainConfig.from_json(ck["config"], path)
     model = build_model(cfg.model)
     model.load_state_dict(ck["model"])
     model.to(dev).eval()
@@ -86,10 +86,16 @@ def predict_files(run: "str | Path", images: "list[Path]", out: "str | Path", *,
     dup = sorted({s for s in stems if stems.count(s) > 1})
     if dup:
         raise ChocaffError(f"several input images share the name {dup[0]!r}; outputs would collide", images[stems.index(dup[0])])
-    if size is not None and (size < 32 or size % 32):
-        raise ChocaffError(f"--size must be a positive multiple of 32, got {size}")
+    if size is not None:
+        from chocaff.core.limits import check_side
+
+        check_side(size, "--size", lo=32)
+        if size % 32:
+            raise ChocaffError(f"--size must be a positive multiple of 32, got {size}")
+    from chocaff.core.paths import make_output_dir
+
     lm = read_model(run, which, device)
-    out = Path(out)
+    out = make_output_dir(out)  # out/label and out/overlay: never through a link planted there
     written = []
     for p in images:
         rgb = read_image(p, mode="rgb")

@@ -70,10 +70,15 @@ class TrainConfig:
     def validate(self) -> None:
         if self.model not in MODEL_NAMES:
             raise ChocaffError(f"unknown model {self.model!r} (expected {', '.join(MODEL_NAMES)})")
-        if self.size < STRIDE or self.size % STRIDE:
+        from chocaff.core.limits import check_batch, check_side, check_workers
+
+        check_side(self.size, "--size", lo=STRIDE)
+        check_batch(self.batch_size)
+        if self.workers:
+            check_workers(self.workers)
+        if self.size % STRIDE:
             raise ChocaffError(f"--size must be a positive multiple of {STRIDE}, got {self.size}")
-        if self.crop < 1:
-            raise ChocaffError(f"--crop must be positive, got {self.crop}")
+        check_side(self.crop, "--crop")
         for name in ("epochs", "batch_size"):
             if getattr(self, name) < 1:
                 raise ChocaffError(f"--{name.replace('_', '-')} must be at least 1")
@@ -88,9 +93,11 @@ class TrainConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_json(cls, d: dict[str, Any]) -> "TrainConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in known})
+    def from_json(cls, d: dict[str, Any], source: "str | Path | None" = None) -> "TrainConfig":
+        """A saved config (a checkpoint's, which travels with run folders): every field type-checked."""
+        from chocaff.core.jsonio import dataclass_fields
+
+        return cls(**dataclass_fields(cls, d, source, "checkpoint config field"))
 
 
 @dataclass(frozen=True)
@@ -240,7 +247,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, echo: Callable[[str], None]
         if not last.is_file():
             raise ChocaffError("nothing to resume: no last.pt in the run folder", out)
         start = read_checkpoint(last)
-        saved = TrainConfig.from_json(start["config"])
+        saved = TrainConfig.from_json(start["config"], last)
         cfg = dataclasses.replace(saved, **{k: getattr(cfg, k) for k in RUNTIME_FIELDS}, data=cfg.data, out=cfg.out)
     elif (out / "last.pt").exists():
         raise ChocaffError("run folder already holds a run (last.pt); use --resume or another --out", out)

@@ -35,7 +35,8 @@ from scipy.spatial.transform import Rotation
 
 from chocaff.core import atomic
 from chocaff.core.errors import ChocaffError
-from chocaff.core.jsonio import read_json
+from chocaff.core.jsonio import as_integer, as_number, as_numbers, field_error, read_json
+from chocaff.core.limits import check_grasp_id, check_object_id
 
 #: Annotation keys this module understands (anything else is kept in `extra`).
 KNOWN_FIELDS = (
@@ -100,31 +101,19 @@ class Annotation:
 
 
 def _fail(path: "str | Path | None", key: str, problem: str) -> ChocaffError:
-    return ChocaffError(f"annotation field {key!r}: {problem}", path)
+    return field_error(path, key, problem, "annotation field")
 
 
 def _number(value: Any, path, key: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise _fail(path, key, f"expected a finite number, found {value!r}")
-    return float(value)
+    return as_number(value, path, key, "annotation field")
 
 
 def _integer(value: Any, path, key: str) -> int:
-    if isinstance(value, bool):
-        raise _fail(path, key, f"expected an integer, found {value!r}")
-    if isinstance(value, float) and value.is_integer():
-        value = int(value)
-    if not isinstance(value, int):
-        raise _fail(path, key, f"expected an integer, found {value!r}")
-    if value < 0:
-        raise _fail(path, key, f"must not be negative, found {value}")
-    return value
+    return as_integer(value, path, key, "annotation field")
 
 
 def _vector(value: Any, n: int, path, key: str) -> tuple[float, ...]:
-    if not isinstance(value, (list, tuple)) or len(value) != n:
-        raise _fail(path, key, f"expected a list of {n} numbers, found {value!r}")
-    return tuple(_number(v, path, key) for v in value)
+    return as_numbers(value, n, path, key, "annotation field")
 
 
 def annotation_from_json(data: Any, path: "str | Path | None" = None) -> Annotation:
@@ -141,12 +130,12 @@ def annotation_from_json(data: Any, path: "str | Path | None" = None) -> Annotat
     if not isinstance(flip, bool):
         raise _fail(path, "flip_box", f"expected true or false, found {flip!r}")
     grasp = data["grasp_id"]
-    grasp_id = None if grasp is None else _integer(grasp, path, "grasp_id")
+    grasp_id = None if grasp is None else check_grasp_id(_integer(grasp, path, "grasp_id"), "annotation field 'grasp_id'", path)
     location = _vector(data["location_xyz"], 3, path, "location_xyz")
     quat = _vector(data["pose_quaternion_wxyz"], 4, path, "pose_quaternion_wxyz")
     if math.sqrt(sum(q * q for q in quat)) < 1e-6:
         raise _fail(path, "pose_quaternion_wxyz", "zero quaternion")
-    object_id = _integer(data["object_id"], path, "object_id")
+    object_id = check_object_id(_integer(data["object_id"], path, "object_id"), "annotation field 'object_id'", path)
     occ = data.get("occlusion_ratio")
     occlusion = None if occ is None else _number(occ, path, "occlusion_ratio")
     rot = data.get("initial_rotation")

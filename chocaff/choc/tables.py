@@ -18,7 +18,6 @@ from __future__ import annotations
 from chocaff._compat import renamed
 
 import functools
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Mapping
@@ -27,7 +26,8 @@ import numpy as np
 
 from chocaff.core.classes import GRASP_TYPES, HAND_SIDES, Category
 from chocaff.core.errors import ChocaffError
-from chocaff.core.jsonio import read_json
+from chocaff.core.jsonio import as_integer, as_number, as_numbers, read_json
+from chocaff.core.limits import check_grasp_id, check_object_id
 
 GRASP_TABLE = "grasp_datastructure.json"
 OBJECT_TABLE = "object_datastructure.json"
@@ -139,13 +139,13 @@ def parse_angle_table(raw: Any, path: Path) -> dict[int, float]:
     """grasp id -> alignment angle (radians) from a mapping_graspID_2_changeAngle.json document."""
     if not isinstance(raw, dict):
         raise ChocaffError("expected an object mapping grasp id to angle", path)
-    try:
-        table = {int(k): float(v) for k, v in raw.items()}
-    except (TypeError, ValueError):
-        raise ChocaffError("grasp ids must be integers and angles numbers", path) from None
-    bad = [k for k, v in table.items() if not math.isfinite(v)]
-    if bad:
-        raise ChocaffError(f"grasp {bad[0]}: alignment angle is not finite", path)
+    table = {}
+    for k, v in raw.items():
+        try:
+            gid = int(k)
+        except (TypeError, ValueError):
+            raise ChocaffError(f"grasp id {k!r} is not an integer", path) from None
+        table[check_grasp_id(gid, "grasp id", path)] = as_number(v, path, str(k), "alignment angle of grasp")
     return table
 
 
@@ -159,11 +159,11 @@ def parse_grasp_table(raw: Any, path: Path, angles: Mapping[int, float] | None =
         if not isinstance(row, dict):
             raise ChocaffError(f"grasp entry {row!r} is not an object", path)
         gid = row.get("id", row.get("grasp_id"))
-        try:
-            gid = int(gid)
-            object_id = int(row["object_id"])
-        except (KeyError, TypeError, ValueError):
-            raise ChocaffError(f"grasp {gid!r}: needs integer 'id' and 'object_id'", path) from None
+        if gid is None or "object_id" not in row:
+            raise ChocaffError(f"grasp {gid!r}: needs integer 'id' and 'object_id'", path)
+        gid = check_grasp_id(as_integer(gid, path, "id", "grasp field"), "grasp id", path)
+        object_id = check_object_id(as_integer(row["object_id"], path, "object_id", f"grasp {gid}: field"),
+                                    f"grasp {gid}: object_id", path)
         if gid in table:
             raise ChocaffError(f"grasp id {gid} appears twice", path)
         for key in ("hand_side", "grasp_type"):
@@ -177,18 +177,10 @@ def parse_grasp_table(raw: Any, path: Path, angles: Mapping[int, float] | None =
             angle = angles[gid]
         else:
             raise ChocaffError(f"grasp {gid}: no alignment angle (neither in the table nor in {ANGLE_TABLE})", path)
-        try:
-            angle = float(angle)
-        except (TypeError, ValueError):
-            raise ChocaffError(f"grasp {gid}: alignment angle {angle!r} is not a number", path) from None
-        if not math.isfinite(angle):
-            raise ChocaffError(f"grasp {gid}: alignment angle is not finite", path)
-        tone = row.get("skin_tone", DEFAULT_SKIN_TONE)
-        try:
-            tone_t = tuple(float(c) for c in tone)
-        except (TypeError, ValueError):
-            raise ChocaffError(f"grasp {gid}: skin_tone {tone!r} is not [r, g, b]", path) from None
-        if len(tone_t) != 3 or not all(0.0 <= c <= 1.0 for c in tone_t):
+        angle = as_number(angle, path, "alignment_angle", f"grasp {gid}: field")
+        tone = row.get("skin_tone", list(DEFAULT_SKIN_TONE))
+        tone_t = as_numbers(tone, 3, path, "skin_tone", f"grasp {gid}: field")
+        if not all(0.0 <= c <= 1.0 for c in tone_t):
             raise ChocaffError(f"grasp {gid}: skin_tone {tone!r} is not [r, g, b] in 0..1", path)
         table[gid] = Grasp(gid, object_id, side, gtype, angle, tone_t)  # type: ignore[arg-type]
     return dict(sorted(table.items()))
@@ -208,7 +200,9 @@ def parse_object_table(raw: Any, path: Path) -> dict[int, ObjectInfo]:
             cat = Category.parse(row["category"])
         except (KeyError, TypeError, ValueError) as exc:
             raise ChocaffError(f"object row {n}: needs id and category ({exc})", path) from None
-        dims = {k: (float(row[k]) if isinstance(row.get(k), (int, float)) else None) for k in ("width", "height", "depth")}
+        oid = check_object_id(as_integer(row["id"], path, "id", f"object row {n}: field"), f"object row {n}: id", path)
+        dims = {k: (None if row.get(k) is None else as_number(row[k], path, k, f"object row {n}: field"))
+                for k in ("width", "height", "depth")}
         out[oid] = ObjectInfo(oid, cat, str(row.get("name", "")), **dims)
     return out
 

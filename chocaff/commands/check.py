@@ -21,7 +21,10 @@ def register(app: typer.Typer) -> None:
         Exits 1 when any error is found.
         """
         from chocaff.core import atomic
+        from chocaff.core.limits import check_workers
         from chocaff.dataset.check import check_dataset, print_report
+
+        check_workers(workers)
 
         if json_out is not None:
             from chocaff.core.paths import check_output_file

@@ -34,6 +34,12 @@ def register(app: typer.Typer) -> None:
         from chocaff.core.errors import ChocaffError
         from chocaff.scene.describe import describe_photo
 
+        from chocaff.core.paths import check_output_file
+
+        # both outputs checked before any work: a preview under a file, a read-only photo folder (one line)
+        check_output_file(photo.with_suffix(".json"), "PHOTO.json")
+        if preview is not None:
+            check_output_file(preview, "--preview")
         k = CHOC_INTRINSICS if camera is None else read_intrinsics(camera)
         try:
             r0, r1 = (float(v) for v in rows.split(","))

@@ -27,8 +27,10 @@ def register(app: typer.Typer) -> None:
         require_torch()
         from chocaff.acanet.evaluate import evaluate_run
 
+        from chocaff.core.limits import check_batch
         from chocaff.core.paths import check_output_dir
 
+        check_batch(batch_size)
         target = check_output_dir(out if out is not None else run / "eval", "--out")
         evaluate_run(run, data, list(split), target, which=checkpoint, device=device, batch_size=batch_size,
                      sheet_n=sheet, progress=progress, echo=typer.echo)

@@ -27,7 +27,10 @@ def register(app: typer.Typer) -> None:
 
         if fmt not in FORMATS:
             raise ChocaffError(f"unknown export format {fmt!r} (expected {', '.join(FORMATS)})")
+        from chocaff.core.limits import check_workers
         from chocaff.core.paths import check_output_dir, check_output_file
+
+        check_workers(workers)
 
         if fmt == "bop":
             from chocaff.dataset.bop import export_bop

@@ -185,12 +185,20 @@ def register(app: typer.Typer) -> None:
             raise ChocaffError("--object-id needs exactly one input")
         if thicken < 0:
             raise ChocaffError(f"--thicken must be >= 0 mm (got {thicken})")
-        if object_id is not None and object_id < 0:
-            raise ChocaffError(f"--object-id must be >= 0 (got {object_id})")
+        if object_id is not None:
+            from chocaff.core.limits import check_object_id
+
+            check_object_id(object_id, "--object-id")
         for opt, path, ok in (("--preview", preview, (".png",)), ("--export-colored", export_colored, (".glb", ".ply"))):
             if path is not None and path.suffix and path.suffix.lower() not in ok:
                 raise ChocaffError(f"{opt} must end in {' or '.join(ok)} (or be a folder)", path)
         jobs = plan_outputs(list(inputs), output, preview, export_colored, fmt_l)
+        from chocaff.core.paths import check_output_file
+
+        for job in jobs:  # every output path checked before any mesh is read (a path under a file: one line)
+            for opt, path in (("--output", job.usd), ("--preview", job.preview), ("--export-colored", job.coloured)):
+                if path is not None:
+                    check_output_file(path, opt)
 
         prepared = []
         for job in jobs:

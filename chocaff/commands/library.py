@@ -17,6 +17,7 @@ import typer
 
 from chocaff.core.errors import ChocaffError
 from chocaff.core.jsonio import read_json
+from chocaff.core.paths import relative_parts
 
 INDEX_FILE = "object_datastructure.json"
 LABEL_SOURCES = ("labeller", "construction")
@@ -86,9 +87,13 @@ def _read_index(path: Path) -> dict[int, dict[str, Any]]:
         return {}
     try:
         rows = read_json(path, "library index")["objects"]
-        return {int(r["id"]): r for r in rows}
+        index = {int(r["id"]): r for r in rows}
     except (ValueError, KeyError, TypeError) as exc:
         raise ChocaffError(f"not a library index ({exc}); remove it or choose another --out", path) from None
+    for oid, r in index.items():  # a row's file is replaced (and its old file removed): it must lie in the folder
+        if "file" in r:
+            relative_parts(r["file"], source=path, row=f"object {oid}", root=path.parent)
+    return index
 
 
 def build_library(out: Path, ids: Sequence[int], *, labels: str = "labeller", progress=None) -> list[dict[str, Any]]:
@@ -102,8 +107,9 @@ def build_library(out: Path, ids: Sequence[int], *, labels: str = "labeller", pr
     from chocaff.mesh.labelled import LabelledMesh
     from chocaff.mesh.library import LIBRARY_VERSION, generate
 
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    from chocaff.core.paths import inside, make_output_dir
+
+    out = make_output_dir(out)  # and no folder linked elsewhere in it
     index = _read_index(out / INDEX_FILE)
     built = []
     for oid in ids:
@@ -131,7 +137,7 @@ def build_library(out: Path, ids: Sequence[int], *, labels: str = "labeller", pr
         row = index_entry(gen)
         stale = index.get(oid)
         if stale is not None and stale.get("file") != row["file"]:
-            (out / stale["file"]).unlink(missing_ok=True)
+            inside(out, stale["file"], source=out / INDEX_FILE, row=f"object {oid}").unlink(missing_ok=True)
         index[oid] = row
         built.append({**row, "agreement": agreement, "method": method.get("name", "")})
         if progress is not None:

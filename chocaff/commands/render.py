@@ -112,6 +112,12 @@ def register(app: typer.Typer) -> None:
             raise ChocaffError(f"{flags} only appl{'y' if len(wrong) > 1 else 'ies'} to {mode}; remove {'them' if len(wrong) > 1 else 'it'}")
         _check_options(out=out or Path(D.NEW_OUT), workers=workers, limit=limit, frames_per_pair=frames_per_pair,
                        table_top_fraction=table_top_fraction)
+        from chocaff.scene.distractors import clutter_option_problem
+
+        problem = clutter_option_problem(tablecloth, "distractors" in given and distractors,
+                                         "second_hand" in given and second_hand)
+        if problem:
+            raise ChocaffError(problem)
         if choc is None:
             code = _render_new(out=out or Path(D.NEW_OUT), protocol=protocol or D.NEW_PROTOCOL, seed=seed,
                                frames_per_pair=frames_per_pair, table_top_fraction=table_top_fraction,
@@ -142,12 +148,15 @@ def _check_options(*, out: Path, workers: Optional[int], limit: Optional[int], f
     from chocaff.core.errors import ChocaffError
     from chocaff.core.paths import check_output_dir
 
-    if workers is not None and workers < 1:
-        raise ChocaffError(f"--workers must be at least 1, got {workers}")
+    from chocaff.core.limits import check_frames, check_workers
+
+    if workers is not None:
+        check_workers(workers, "--workers")
     if limit is not None and limit < 1:
         raise ChocaffError(f"--limit must be at least 1 (the number of planned frames to render), got {limit}")
-    if frames_per_pair < 1:
-        raise ChocaffError(f"--frames-per-pair must be at least 1, got {frames_per_pair}")
+    if limit is not None:
+        check_frames(limit, "--limit")
+    check_frames(frames_per_pair, "--frames-per-pair")
     if not 0.0 <= table_top_fraction <= 1.0:
         raise ChocaffError(f"--table-top-fraction must be within 0..1, got {table_top_fraction}")
     check_output_dir(out, "--out")
@@ -214,9 +223,9 @@ def _render_new(*, out: Path, protocol: str, seed: int, frames_per_pair: int, ta
         import os
 
         from chocaff.render.cycles import CyclesOptions
-        from renderers.cycles.client import require_blender_python
+        from renderers.cycles.client import check_blender_python, require_blender_python
 
-        require_blender_python()  # fail before any frame: `chocaff setup-cycles` builds it
+        check_blender_python(require_blender_python())  # fail before any frame: `chocaff setup-cycles` builds it
         opts = dict(cycles or {})
         if not opts.get("threads"):  # share the cores between the Blender processes; Ray actors take one CPU
             opts["threads"] = 1 if executor == "ray" else max(1, (os.cpu_count() or 1) // max(1, workers or os.cpu_count() or 1))

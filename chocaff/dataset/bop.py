@@ -178,7 +178,7 @@ class _FrameJob:
     split_dir: str
     scene_id: int
     im_id: int
-    files: dict[str, str]
+    files: dict[str, str]  # kind -> path, checked inside the dataset
     manifest: str
 
 
@@ -187,15 +187,16 @@ def _write_frame(job: _FrameJob) -> dict[str, Any]:
     from chocaff.core.images import write_png
     from chocaff.dataset.reader import read_kind
 
-    root, base = Path(job.root), Path(job.out) / job.split_dir / f"{job.scene_id:06d}"
-    depth = read_kind(root / job.files["depth"], "depth")
-    amodal = read_kind(root / job.files["amodal"], "amodal") > 0
-    label = read_kind(root / job.files["label"], "label")
+    base = Path(job.out) / job.split_dir / f"{job.scene_id:06d}"
+    files = {k: Path(p) for k, p in job.files.items()}  # resolved inside the dataset by export_bop
+    depth = read_kind(files["depth"], "depth")
+    amodal = read_kind(files["amodal"], "amodal") > 0
+    label = read_kind(files["label"], "label")
     visib = (label == 1) | (label == 2)
     if depth.shape != amodal.shape or depth.shape != label.shape:
         raise ChocaffError(f"frame {job.im_id:06d}: depth, amodal and label sizes differ", job.manifest)
     name = f"{job.im_id:06d}"
-    _link_or_copy(root / job.files["rgb"], base / "rgb" / f"{name}.png")
+    _link_or_copy(files["rgb"], base / "rgb" / f"{name}.png")
     write_png(base / "depth" / f"{name}.png", depth.astype(np.uint16))
     write_png(base / "mask" / f"{name}_000000.png", np.where(amodal, 255, 0).astype(np.uint8))
     write_png(base / "mask_visib" / f"{name}_000000.png", np.where(visib, 255, 0).astype(np.uint8))
@@ -215,11 +216,11 @@ def _object_library(ds, objects: "str | Path | None"):
 
 
 def _intrinsics(ds, width: int, height: int):
-    from chocaff.core.camera import CHOC_INTRINSICS, Intrinsics
+    from chocaff.core.camera import CHOC_INTRINSICS, intrinsics_from_json
 
     k = (ds.card.get("config") or {}).get("intrinsics")
-    if isinstance(k, dict):
-        return Intrinsics(**{f: k[f] for f in ("fx", "fy", "cx", "cy", "width", "height")})
+    if k is not None:  # the card travels with the dataset: its camera is read as strictly as a camera file
+        return intrinsics_from_json(k, ds.root / "dataset.json", "the card's config.intrinsics")
     return CHOC_INTRINSICS.with_size(width, height)
 
 
@@ -228,8 +229,10 @@ def export_bop(root: "str | Path", out: "str | Path", *, splits: "Sequence[str] 
     """Write the BOP dataset for `splits` (default: all) of the chocaff dataset at `root`; returns a summary."""
     from chocaff.core.parallel import map_ordered
     from chocaff.dataset.manifest import manifest_path
-    from chocaff.dataset.reader import open_dataset
+    from chocaff.dataset.reader import check_same_size, open_dataset
     from chocaff.mesh.usd_io import read_labelled_usd
+
+    from chocaff.core.paths import make_output_dir
 
     ds = open_dataset(root)
     out = Path(out)
@@ -244,8 +247,12 @@ def export_bop(root: "str | Path", out: "str | Path", *, splits: "Sequence[str] 
         if missing:
             raise ChocaffError(f"frame {r.index} has no {' or '.join(missing)} file: BOP export needs "
                                f"{', '.join(NEEDED)} (datasets made by `chocaff render`)", manifest_path(ds.root, r.split))
+    paths = {(r.split, r.index): {k: ds.path(r, k) for k in NEEDED} for r in records}  # inside the dataset, or one line
+    for p in paths.values():
+        check_same_size(p)  # every frame's files one size (from their headers), before anything is written
     library = _object_library(ds, objects)
     library.require(sorted({r.object_id for r in records}))
+    make_output_dir(out)  # and no folder linked elsewhere in it (a planted OUT/models must not be written through)
 
     models: dict[int, BopModel] = {}
     meta: dict[str, Any] = {"format": FORMAT_NOTE, "objects": {}, "splits": {}, "source": str(ds.root.name)}
@@ -272,7 +279,8 @@ def export_bop(root: "str | Path", out: "str | Path", *, splits: "Sequence[str] 
     for r in records:
         folder = bop_folder(r.split)
         scene_id, im_id = scene_and_image(r.index)
-        jobs.append(_FrameJob(str(ds.root), str(out), folder, scene_id, im_id, dict(r.files),
+        jobs.append(_FrameJob(str(ds.root), str(out), folder, scene_id, im_id,
+                              {k: str(p) for k, p in paths[(r.split, r.index)].items()},
                               str(manifest_path(ds.root, r.split))))
         s = scenes.setdefault((folder, scene_id), {"gt": {}, "camera": {}, "info": {}})
         model = models[r.object_id]

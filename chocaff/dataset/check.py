@@ -204,11 +204,16 @@ def _origin_outside(r: FrameRecord, size_hw, intrinsics: "dict | None") -> str |
     return f"origin projects to ({u:.0f}, {v:.0f})"
 
 
-def _intrinsics_from_card(card: dict) -> dict | None:
+def _intrinsics_from_card(root: Path, card: dict) -> dict | None:
+    """The camera the card records (strictly typed: ChocaffError naming the card), None when it records none."""
+    from chocaff.core.camera import intrinsics_from_json
+
     cfg = card.get("config") or {}
     for key in ("intrinsics", "camera"):
         c = cfg.get(key) if isinstance(cfg, dict) else None
         if isinstance(c, dict) and all(k in c for k in ("fx", "fy", "cx", "cy")):
+            size = {"width": 1, "height": 1} if not all(k in c for k in ("width", "height")) else {}
+            intrinsics_from_json({**c, **size}, root / CARD_NAME, f"the card's config.{key}")
             return c
     return None
 
@@ -315,7 +320,11 @@ def check_dataset(root: "str | Path", *, workers: int = 1, progress: bool = Fals
     _check_hash_list(root, card, report, workers=workers, progress=progress)
     _check_extra_files(root, card, records, report)
 
-    intr = _intrinsics_from_card(card)
+    try:
+        intr = _intrinsics_from_card(root, card)
+    except ChocaffError as exc:
+        report.errors.append(Issue(str(exc.path), exc.problem))
+        intr = None
 
     check = partial(check_frame, root, intrinsics=intr)
     for errs, flags in map_ordered(check, records, workers=workers, progress=progress, description="checking",

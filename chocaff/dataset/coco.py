@@ -95,7 +95,7 @@ def instance_annotations(label: np.ndarray, category: "Category | str", image_id
 
 def export_coco(root: "str | Path", *, split: str | None = None, mode: str = "class", progress: bool = False) -> dict[str, Any]:
     """The COCO dict for one split (or all splits, each image carrying its "split")."""
-    from chocaff.dataset.reader import open_dataset
+    from chocaff.dataset.reader import check_same_size, open_dataset
 
     if mode not in MODES:
         raise ChocaffError(f"unknown COCO mode {mode!r} (expected {' or '.join(MODES)})")
@@ -111,7 +111,8 @@ def export_coco(root: "str | Path", *, split: str | None = None, mode: str = "cl
     for image_id, r in enumerate(items, 1):
         if "label" not in r.files or "rgb" not in r.files:
             raise ChocaffError(f"frame {r.index} has no label or rgb file: nothing to export", ds.root / r.split / "manifest.jsonl")
-        label = ds.read(r, "label")
+        label = ds.read(r, "label")  # class values 0..3, or one line (chocaff.dataset.reader.read_kind)
+        check_same_size({"rgb": ds.path(r, "rgb"), "label": ds.path(r, "label")})  # file_name inside the dataset too
         h, w = label.shape
         images.append(
             {

@@ -188,6 +188,10 @@ def crop_dataset(src, out, size: int = 480, *, oversize: str = "square", progres
     from chocaff.core.errors import ChocaffError
     from chocaff.dataset.manifest import write_dataset_card, write_split_manifests
 
+    from chocaff.core.limits import check_side, check_workers
+
+    check_side(size, "--size", lo=8)  # a W x W x 3 buffer per image: refused here, not by OpenCV's allocator
+    check_workers(workers)
     src, out = Path(src), Path(out)
     if out.resolve() == src.resolve():
         raise ChocaffError("the crop output must be a different folder from the dataset", out)

@@ -18,7 +18,8 @@ import numpy as np
 from chocaff.core import atomic
 from chocaff.core.errors import ChocaffError
 from chocaff.core.jsonio import iter_jsonl, read_json
-from chocaff.core.paths import safe_name
+from chocaff.core.limits import check_object_id
+from chocaff.core.paths import relative_parts, safe_name
 
 #: Image kinds a frame may carry, in manifest order.
 FILE_KINDS: tuple[str, ...] = ("rgb", "mask", "affordance", "label", "depth", "amodal")
@@ -121,7 +122,11 @@ def read_manifest(path: "str | Path") -> list[FrameRecord]:
             records.append(FrameRecord.from_json(row))
         except (TypeError, AttributeError) as exc:
             raise ChocaffError(f"line {n}: bad manifest row ({exc})", path) from None
-        safe_name(records[-1].split, f"line {n}: split", path)
+        r = records[-1]
+        safe_name(r.split, f"line {n}: split", path)
+        check_object_id(r.object_id, f"line {n}: object_id", path)
+        for kind, rel in r.files.items():  # every reader (upgrade, export, crop, ...) gets rows inside the root
+            relative_parts(rel, source=path, row=f"line {n}: frame {r.index}, {kind}")
     return records
 
 
@@ -301,6 +306,8 @@ def write_dataset_card(
 def read_dataset_card(root: "str | Path") -> dict[str, Any]:
     path = Path(root) / CARD_NAME
     if not path.is_file():
+        if read_run_state(root) is not None:  # a render wrote here and was killed (or is running) before the card
+            raise ChocaffError(incomplete_problem(root, {}) or "dataset card not found", Path(root))
         raise ChocaffError("dataset card not found (not a chocaff dataset?)", path)
     card = read_json(path, "dataset card", expect=dict)
     if not isinstance(card.get("splits"), list):
@@ -346,7 +353,12 @@ FINISHED = "finished"
 
 
 def write_run_state(root: "str | Path", state: dict[str, Any]) -> None:
-    atomic.write_json(Path(root) / RUN_STATE, state)
+    """The runner's record of a run; with the command line that started it (when the CLI did), so `check`
+    can say which command finishes it (chocaff.core.invocation)."""
+    from chocaff.core.invocation import command_line
+
+    command = command_line()
+    atomic.write_json(Path(root) / RUN_STATE, {**state, **({"command": command} if command else {})})
 
 
 def read_run_state(root: "str | Path") -> dict[str, Any] | None:
@@ -368,17 +380,21 @@ def incomplete_problem(root: "str | Path", card: dict[str, Any], *, failures: bo
     stopped (signal, full disk, --strict) with frames left to do; or the card says frames are pending.
     With `failures`, frames that failed (bad input, listed in failures.jsonl) count too.
     """
+    from chocaff.core.invocation import again_hint
+
     state = read_run_state(root)
     done = card.get("completion") if isinstance(card.get("completion"), dict) else None
+    again = again_hint((state or {}).get("command"))
     if state is not None and state.get("state") != FINISHED:
         how = {"running": "is still running or was killed", "disk full": "stopped: the disk was full",
                "interrupted": "was interrupted", "stopped": "stopped at a failed frame (--strict)"}
         why = how.get(str(state.get("state")), f"ended in state {state.get('state')!r}")
-        return (f"incomplete: the run that writes this dataset {why}; {_counts(state)}; "
-                "run the same command again to finish it")
+        return f"incomplete: the run that writes this dataset {why}; {_counts(state)}; {again}"
+    if not card:  # the run's frames are done but it stopped before writing the card
+        return f"incomplete: the run that writes this dataset stopped before writing its card; {_counts(state or {})}; {again}"
     if done is not None:
         if _int(done.get("pending")) > 0:
-            return f"incomplete: {_counts(done)}; run the same command again to finish it"
+            return f"incomplete: {_counts(done)}; {again}"
         if failures and _int(done.get("failed")) > 0:
             return (f"{_int(done['failed'])} of {_int(done.get('expected'))} frames failed (listed in failures.jsonl "
                     "and the card); fix their inputs and run the same command again")
@@ -391,7 +407,8 @@ def _int(v: Any) -> int:
 
 def _counts(d: dict[str, Any]) -> str:
     expected, written = _int(d.get("expected")), _int(d.get("written"))
-    parts = [f"{expected} frames expected, {written} present"]
+    # a run still going (or killed) has not counted what is present yet: no number rather than a wrong one
+    parts = [f"{expected} frames expected" + (f", {written} present" if "written" in d else "")]
     if _int(d.get("failed")):
         parts.append(f"{_int(d['failed'])} failed")
     if d.get("pending") is not None:

@@ -13,10 +13,14 @@ from typing import Any
 
 import numpy as np
 
+from chocaff.core.classes import CLASSES, Affordance
 from chocaff.core.errors import ChocaffError
 from chocaff.core.images import read_image
 from chocaff.core.paths import inside
 from chocaff.dataset.manifest import FrameRecord, manifest_path, read_dataset_card, read_manifest
+
+#: The largest class id per class-image kind: `label` 0..3 (with the arm), `affordance` 0..2 (CHOC-AFF).
+CLASS_RANGE: dict[str, int] = {"label": int(Affordance.ARM), "affordance": int(Affordance.CONTAIN)}
 
 #: read_image mode per file kind.
 READ_MODES: dict[str, str] = {
@@ -37,14 +41,39 @@ def read_kind(path: "str | Path", kind: str) -> np.ndarray:
     channel holds the class ids, so those are accepted too.
     """
     mode = READ_MODES.get(kind, "unchanged")
-    if mode == "label":
+    if mode != "label":
+        return read_image(path, mode=mode)
+    try:
+        img = read_image(path, mode="label")
+    except ChocaffError as exc:
+        if "single-channel" not in exc.problem:
+            raise
+        img = read_image(path, mode="grey")
+    top = CLASS_RANGE.get(kind)
+    if top is not None and img.size and int(img.max()) > top:  # one pass: cheap next to the decode
+        bad = sorted(int(v) for v in np.unique(img[img > top]))
+        raise ChocaffError(f"{kind} values {bad[:8]} outside {list(range(top + 1))} "
+                           f"({', '.join(c.name for c in CLASSES[: top + 1])}): not a chocaff class image", path)
+    return img
+
+
+def check_same_size(paths: "dict[str, Path]") -> None:
+    """One line when a frame's files (kind -> path) are not all one size, read from their headers (nothing is
+    decoded, so exporters check every frame up front): the file named is the one that differs from the first."""
+    from chocaff.core.images import header_size
+
+    sizes = {}
+    for kind, path in paths.items():
         try:
-            return read_image(path, mode="label")
-        except ChocaffError as exc:
-            if "single-channel" not in exc.problem:
-                raise
-            return read_image(path, mode="grey")
-    return read_image(path, mode=mode)
+            size = header_size(path)
+        except OSError as exc:
+            raise ChocaffError(f"cannot read the image ({exc.strerror or type(exc).__name__})", path) from None
+        sizes[kind] = tuple(size) if size is not None else read_kind(path, kind).shape[1::-1]
+    ref = next(iter(paths))
+    for kind, size in sizes.items():
+        if size != sizes[ref]:
+            raise ChocaffError(f"{kind} is {size[0]}x{size[1]} but the frame's {ref} {paths[ref]} is "
+                               f"{sizes[ref][0]}x{sizes[ref][1]}", paths[kind])
 
 
 class Dataset:
@@ -123,6 +152,18 @@ def resplit_dataset(root: "str | Path", protocol: Any) -> dict[str, Any]:
     protocol drops go to `dropped/` (with a manifest) rather than being deleted.
     Returns the new card.
     """
+    from chocaff.core import folder_lock
+    from chocaff.core.paths import make_output_dir
+
+    root = Path(root)
+    if not root.is_dir():
+        raise ChocaffError("dataset folder not found", root)
+    make_output_dir(root, "dataset")  # writable, no folder linked elsewhere; then the lock, before any write
+    with folder_lock.acquire(root):
+        return _resplit(root, protocol)
+
+
+def _resplit(root: Path, protocol: Any) -> dict[str, Any]:
     import dataclasses
     import os
     import shutil
@@ -131,7 +172,6 @@ def resplit_dataset(root: "str | Path", protocol: Any) -> dict[str, Any]:
     from chocaff.core.jsonio import read_json
     from chocaff.dataset.manifest import CARD_NAME, dataset_card, protocol_json, write_split_manifests
 
-    root = Path(root)
     staging, retired = root / _STAGING, root / _RETIRED
     for planted in (staging, retired):  # links here would redirect the new splits (or the deletion) elsewhere
         if planted.is_symlink():

@@ -28,6 +28,7 @@ from chocaff.core.errors import ChocaffError
 from chocaff.core.images import (PNG_PALETTE, encode_label_png, png_colour_type, read_image, sha256_bytes,
                                  sha256_file)
 from chocaff.core.jsonio import read_json
+from chocaff.core.paths import inside
 from chocaff.dataset.manifest import (CARD_NAME, HASH_LIST, MANIFEST_NAME, FrameRecord, manifest_path,
                                       read_dataset_card, read_manifest, write_manifest)
 
@@ -47,14 +48,33 @@ def _temp(path: Path) -> Path:
 
 
 def upgrade_dataset(root: "str | Path") -> UpgradeReport:
+    """Upgrade in place (see the module docstring). Refused up front, with nothing written: a folder that is
+    not writable, a dataset another chocaff run is writing, folders linked elsewhere, and rows or journal
+    entries naming files outside the dataset."""
+    from chocaff.core import folder_lock
+    from chocaff.core.paths import make_output_dir
+
     root = Path(root)
     card = read_dataset_card(root)
+    splits = [s for s in card["splits"] if manifest_path(root, s).is_file()]
+    manifests = {s: read_manifest(manifest_path(root, s)) for s in splits}  # rows leaving the root: refused here
+    make_output_dir(root, "dataset")  # writable (a read-only dataset: one line), and no linked folders in it
+    with folder_lock.acquire(root):
+        return _upgrade(root, card, manifests)
+
+
+def _upgrade(root: Path, card: dict, manifests: dict[str, list[FrameRecord]]) -> UpgradeReport:
+    splits = list(manifests)
     journal_path = root / JOURNAL
     journal: dict[str, dict[str, str]] = {}
     if journal_path.is_file():
         journal = read_json(journal_path, "upgrade journal", expect=dict).get("files", {})
-    splits = [s for s in card["splits"] if manifest_path(root, s).is_file()]
-    manifests = {s: read_manifest(manifest_path(root, s)) for s in splits}
+        if not isinstance(journal, dict) or not all(
+                isinstance(v, dict) and isinstance(v.get("old"), str) and isinstance(v.get("new"), str)
+                for v in journal.values()):
+            raise ChocaffError("upgrade journal must map files to their old and new sha256", journal_path)
+        for rel in journal:
+            inside(root, rel, source=journal_path)
 
     # 1. plan: every palette class image gets its greyscale bytes beside it, recorded in the journal
     already = 0
@@ -64,7 +84,7 @@ def upgrade_dataset(root: "str | Path") -> UpgradeReport:
                 rel = r.files.get(kind)
                 if rel is None:
                     continue
-                path = root / rel
+                path = inside(root, rel, source=manifest_path(root, r.split), row=f"frame {r.index}, {kind}")
                 if not path.is_file():
                     raise ChocaffError(f"class image missing (frame {r.split}/{r.index}); run chocaff check", path)
                 data = path.read_bytes()
@@ -86,7 +106,7 @@ def upgrade_dataset(root: "str | Path") -> UpgradeReport:
 
     # 2. swap the files in
     for rel, shas in journal.items():
-        path = root / rel
+        path = inside(root, rel, source=journal_path)
         tmp = _temp(path)
         if tmp.is_file():
             if sha256_file(tmp) != shas["new"]:
@@ -142,7 +162,8 @@ def _link_choc_affordance(root: Path, manifests: dict[str, list[FrameRecord]]) -
             rel = r.files.get("affordance")
             if rel is None or not frame_path(root, "annotations", r.index).is_file():
                 continue
-            src, dst = root / rel, frame_path(root, "affordance", r.index)
+            src = inside(root, rel, source=manifest_path(root, r.split), row=f"frame {r.index}, affordance")
+            dst = frame_path(root, "affordance", r.index)
             data = src.read_bytes()
             if dst.is_file() and dst.read_bytes() == data:
                 continue

@@ -21,6 +21,7 @@ from typing import Iterable, Mapping
 
 from chocaff.core.errors import ChocaffError
 from chocaff.core.jsonio import read_toml_or_json
+from chocaff.core.limits import GRASPS_PER_OBJECT, MAX_OBJECT_ID, check_object_id
 
 USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
 
@@ -29,7 +30,6 @@ USD_SUFFIXES = (".usd", ".usda", ".usdc", ".usdz")
 #: since an object's grasps are numbered 6 x id + 0..5 (chocaff.hands.grasps.bundled_id), its grasps (6000 up)
 #: stay clear of the bundled grasp table (0..287) and of any CHOC-sized one.
 OWN_ID_BASE = 1000
-GRASPS_PER_OBJECT = 6
 
 
 def assign_object_ids(names: Iterable[str], taken: Iterable[int] = (), grasp_ids: Iterable[int] = (),
@@ -44,6 +44,9 @@ def assign_object_ids(names: Iterable[str], taken: Iterable[int] = (), grasp_ids
     for name in sorted(set(names)):
         while nxt in used or any(GRASPS_PER_OBJECT * nxt + k in grasps for k in range(GRASPS_PER_OBJECT)):
             nxt += 1
+        if nxt > MAX_OBJECT_ID:
+            raise ChocaffError(f"no free object id left for {name} (ids stop at {MAX_OBJECT_ID:,}, "
+                               "chocaff.core.limits)")
         out[name] = nxt
         used.add(nxt)
     return out
@@ -121,12 +124,7 @@ def recorded_id(path: Path, info: Mapping) -> int | None:
     oid = info.get("object_id")
     if oid is None:
         return None
-    if isinstance(oid, bool):
-        raise ChocaffError(f"customData object_id {oid!r} is not an integer", path)
-    try:
-        return int(oid)
-    except (TypeError, ValueError):
-        raise ChocaffError(f"customData object_id {oid!r} is not an integer", path) from None
+    return check_object_id(oid, "customData object_id", path)
 
 
 def claim(found: dict[int, Path], oid: int, path: Path, where: Path) -> None:
@@ -166,6 +164,7 @@ def _read_mapping(path: Path) -> LabelLibrary:
             oid = int(key)
         except ValueError:
             raise ChocaffError(f"label mapping key {key!r} is not an object id", path) from None
+        check_object_id(oid, f"label mapping key {key!r}", path)
         if oid in found:
             raise ChocaffError(f"CHOC object id {oid} is mapped twice", path)
         if not isinstance(value, str):

@@ -109,10 +109,9 @@ def parse_ranges(text: "str | int | list", where: str, path: Path) -> tuple[tupl
 
 
 def _vec(value: Any, where: str, path: Path, *, nonzero: bool = False) -> tuple[float, float, float]:
-    try:
-        v = tuple(float(x) for x in value)
-    except (TypeError, ValueError):
-        v = ()
+    numbers = isinstance(value, (list, tuple)) and all(
+        isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)  # not true, not "1"
+    v = tuple(float(x) for x in value) if numbers else ()
     if len(v) != 3 or not np.isfinite(v).all() or (nonzero and not any(v)):
         raise ChocaffError(f"{where}: expected three finite numbers, got {value!r}", path)
     return v  # type: ignore[return-value]

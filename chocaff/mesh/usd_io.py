@@ -369,6 +369,10 @@ def mesh_from_usd_prim(usd_mesh, path: Path, *, world: bool = False) -> tuple[tr
         verts = verts @ m[:3, :3] + m[3, :3]
         if np.linalg.det(m[:3, :3]) < 0:
             faces = faces[:, ::-1]
+    bad = int((~np.isfinite(verts)).any(axis=1).sum())
+    if bad:  # NaN or infinite points break every later stage (bounds, fitting, GL) with no file named
+        raise ChocaffError(f"Mesh prim {usd_mesh.GetPath()} has {bad} points that are not finite (NaN or "
+                           "infinity)", path)
 
     visual = None
     st = UsdGeom.PrimvarsAPI(usd_mesh).GetPrimvar("st")

@@ -37,6 +37,7 @@ from chocaff.render import defaults
 from chocaff.render.keys import mesh_key
 from chocaff.render.labels import occlusion_ratio
 from chocaff.core.images import read_image, sha256_bytes, write_label_png
+from chocaff.core.limits import check_image_size
 from chocaff.dataset.manifest import FrameRecord
 from chocaff.choc.poses import (
     AlignmentConvention,
@@ -371,7 +372,8 @@ def probe_intrinsics(root: "str | Path", indices: Sequence["int | str"], base: I
             continue
         if head.startswith(_PNG_SIGNATURE) and head[12:16] == b"IHDR":
             w, h = struct.unpack(">II", head[16:24])
-            if w > 0 and h > 0:
+            if w > 0 and h > 0:  # the size chocaff is to render at: within its stated limits, or one line here
+                check_image_size(int(w), int(h), "photo size (the camera of every frame)", frame_path(root, "rgb", i))
                 return base.with_size(int(w), int(h))
     return base
 
@@ -439,11 +441,21 @@ def run_choc(
     progress: bool = True,
 ) -> ChocRun:
     """Render every frame, then write split manifests, report.json and the dataset card."""
+    from chocaff.core import folder_lock
+    from chocaff.core.paths import make_output_dir
+
+    out = make_output_dir(config.out)  # or one line; then the lock, held until the card is written
+    with folder_lock.acquire(out):
+        return _run_choc_locked(config, indices, out, workers=workers, executor=executor, ray_address=ray_address,
+                                strict=strict, resume=resume, progress=progress)
+
+
+def _run_choc_locked(config: ChocRenderConfig, indices: Sequence["int | str"], out: Path, *, workers, executor,
+                     ray_address, strict, resume, progress) -> ChocRun:
     from chocaff.render import report
     from chocaff.dataset.manifest import write_dataset_card, write_split_manifests
     from chocaff.runner.engine import run_frames
 
-    out = config.out  # run_frames creates it, or refuses it in one line
     names = [index_name(i) for i in indices]
     result = run_frames(ChocFrameJob(config), names, out, workers=workers, executor=executor, ray_address=ray_address,
                         resume=resume, strict=strict, progress=progress, description="render --choc")

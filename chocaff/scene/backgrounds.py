@@ -26,7 +26,7 @@ from PIL import Image, UnidentifiedImageError
 
 from chocaff.core.errors import ChocaffError
 from chocaff.core.images import check_pixel_budget
-from chocaff.core.jsonio import read_json
+from chocaff.core.jsonio import as_number, as_numbers, read_json
 
 PHOTO_SUFFIXES = (".png", ".jpg", ".jpeg")
 DEFAULT_SIZE = (640, 480)
@@ -107,20 +107,14 @@ def _plane(data: dict, path: Path) -> tuple[float, float, tuple[float, float]]:
     plane = data.get("support_plane", data)
     if not isinstance(plane, dict):
         raise ChocaffError("support_plane must be an object", path)
-    try:
-        height = float(plane.get("camera_height_m", DEFAULT_CAMERA_HEIGHT_M))
-        pitch = float(plane.get("camera_pitch_deg", DEFAULT_CAMERA_PITCH_DEG))
-    except (TypeError, ValueError) as exc:
-        raise ChocaffError(f"bad support plane value ({exc})", path) from None
+    height = as_number(plane.get("camera_height_m", DEFAULT_CAMERA_HEIGHT_M), path, "camera_height_m", "support_plane")
+    pitch = as_number(plane.get("camera_pitch_deg", DEFAULT_CAMERA_PITCH_DEG), path, "camera_pitch_deg", "support_plane")
     if not 0.05 <= height <= 5.0:
         raise ChocaffError(f"camera_height_m {height} outside 0.05..5 m", path)
     if not -10.0 <= pitch <= 80.0:
         raise ChocaffError(f"camera_pitch_deg {pitch} outside -10..80 degrees", path)
-    rows = plane.get("rows", DEFAULT_SUPPORT_ROWS)
-    try:
-        r0, r1 = (float(v) for v in rows)
-    except (TypeError, ValueError):
-        raise ChocaffError(f"support_plane rows must be [top, bottom] fractions of the height, got {rows!r}", path) from None
+    rows = plane.get("rows", list(DEFAULT_SUPPORT_ROWS))
+    r0, r1 = as_numbers(rows, 2, path, "rows", "support_plane")  # [top, bottom] fractions of the height
     if not 0.0 <= r0 < r1 <= 1.0 or r1 - r0 < 0.05:
         raise ChocaffError(f"support_plane rows {rows!r} must satisfy 0 <= top < bottom <= 1, at least 0.05 apart", path)
     return height, pitch, (r0, r1)

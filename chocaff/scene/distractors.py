@@ -45,6 +45,26 @@ CLOTH_COLOURS = ((0.93, 0.92, 0.88), (0.78, 0.12, 0.12), (0.15, 0.3, 0.65), (0.2
                  (0.45, 0.45, 0.47), (0.55, 0.36, 0.2), (0.85, 0.55, 0.6), (0.1, 0.1, 0.12), (0.35, 0.6, 0.75))
 
 
+def clutter_stands(tablecloth: bool, distractors: bool, second_hand: bool, surface: str) -> bool:
+    """Whether a frame gets clutter (everyday objects, other containers, a resting second arm).
+
+    Clutter stands on a virtual support plane only, and only on its tablecloth: a virtual plane is a room
+    photo's floor-level guess with no table in the picture, so without the cloth nothing visible holds the
+    clutter up and it floats in mid-air. The CLI refuses `--no-tablecloth` with an explicit
+    `--distractors` or `--second-hand` (`clutter_option_problem`)."""
+    return (distractors or second_hand) and surface == "virtual" and tablecloth
+
+
+def clutter_option_problem(tablecloth: bool, distractors_given: bool, second_hand_given: bool) -> "str | None":
+    """The one-line refusal for clutter asked for explicitly together with --no-tablecloth (None: fine)."""
+    if tablecloth or not (distractors_given or second_hand_given):
+        return None
+    flags = " and ".join(f for f, on in (("--distractors", distractors_given), ("--second-hand", second_hand_given)) if on)
+    return (f"{flags} need the tablecloth: clutter stands on the cloth laid on a virtual support plane (a room "
+            "photo shows no table), and without it would float in mid-air; drop --no-tablecloth or "
+            f"{'them' if distractors_given and second_hand_given else 'it'}")
+
+
 @dataclass(frozen=True)
 class TableclothDraw:
     """One frame's tablecloth: pattern and colours, tile size (metres), turn on the plane, where it ends."""

@@ -40,6 +40,7 @@ from scipy.spatial.transform import Rotation
 
 from chocaff.core.camera import Intrinsics
 from chocaff.core.errors import ChocaffError
+from chocaff.core.limits import MAX_FRAMES, check_frames
 from chocaff.choc.poses import (Annotation, camera_from_object, pixel_ray_world, project_points,  # noqa: F401
                                 quaternion_wxyz, rigid, rotation_between, rotation_x, rotation_z, transform,
                                 world_from_object, world_to_camera)
@@ -315,17 +316,27 @@ def table_counts(n_pairs: int, frames_per_pair: int, table_fraction: float) -> l
 
 
 def plan_frames(pairs: Sequence[tuple[int, str, str]], grasps_by_object: dict[int, Sequence[int]], *,
-                frames_per_pair: int, table_top_fraction: float) -> list[FrameSpec]:
+                frames_per_pair: int, table_top_fraction: float, limit: "int | None" = None) -> list[FrameSpec]:
     """Frames for (object id, background, split) pairs, in the given order; hand frames cycle through the
-    object's grasps (continuing across backgrounds) so every grasp gets used."""
-    if frames_per_pair < 1:
-        raise ChocaffError(f"frames per pair must be at least 1, got {frames_per_pair}")
+    object's grasps (continuing across backgrounds) so every grasp gets used. `limit`: only the first that
+    many (planned lazily: frames past it are never built). The frames planned must fit CHOC's six-digit
+    numbering (chocaff.core.limits.MAX_FRAMES); more is one line saying how many were asked for."""
+    check_frames(frames_per_pair, "frames per pair")
+    total = len(pairs) * frames_per_pair
+    if limit is not None:
+        total = min(total, check_frames(limit, "--limit"))
+    if total > MAX_FRAMES:
+        raise ChocaffError(f"{len(pairs):,} (object, background) pairs x {frames_per_pair:,} frames per pair = "
+                           f"{len(pairs) * frames_per_pair:,} frames, more than the {MAX_FRAMES:,} one run can number "
+                           "(CHOC's six digits): give --limit, fewer --frames-per-pair, or split the run")
     counts = table_counts(len(pairs), frames_per_pair, table_top_fraction)
     cursor: dict[int, int] = {}
     out: list[FrameSpec] = []
     for (object_id, background, split), n_table in zip(pairs, counts):
+        if len(out) >= total:
+            break
         grasps = sorted(grasps_by_object.get(object_id, ()))
-        for j in range(frames_per_pair):
+        for j in range(min(frames_per_pair, total - len(out))):
             table = j >= frames_per_pair - n_table or not grasps
             grasp = None
             if not table:

@@ -13,16 +13,38 @@ $CHOCAFF_CYCLES_ENV or ~/.cache/chocaff/cycles-env.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import queue
 import subprocess
 import sys
+import threading
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
 
 from renderers.errors import RendererError
+
+#: Seconds a Blender worker has to answer the start-up handshake (importing bpy takes a few seconds; a
+#: cold disk, tens). An interpreter that never answers (hangs, or is not Blender's) is then stopped with
+#: one line instead of hanging the run. $CHOCAFF_CYCLES_HANDSHAKE_S sets it.
+HANDSHAKE_TIMEOUT_S = 120.0
+
+
+def handshake_timeout() -> float:
+    raw = os.environ.get("CHOCAFF_CYCLES_HANDSHAKE_S")
+    if raw is None or not raw.strip():
+        return HANDSHAKE_TIMEOUT_S
+    try:
+        value = float(raw)
+    except ValueError:
+        value = float("nan")
+    if not 0 < value < 86400:
+        raise RendererError(f"CHOCAFF_CYCLES_HANDSHAKE_S must be seconds within 0..86400, got {raw!r}")
+    return value
+
 
 #: The pinned Blender build: Cycles output is bit-identical only for the same build (and CPU type).
 BPY_REQUIREMENTS = ("bpy==5.0.1", "OpenEXR==3.5.3")
@@ -62,6 +84,14 @@ def require_blender_python() -> Path:
     return p
 
 
+def check_blender_python(python: "str | Path | None" = None) -> dict[str, Any]:
+    """Start a Blender worker once and shake hands (protocol, Blender version), then stop it: a run checks
+    this before its first frame, so an interpreter that is not Blender's, prints garbage or hangs is one
+    line up front rather than a failure (or a wait) per frame."""
+    with CyclesWorker(python) as worker:
+        return dict(worker.info)
+
+
 def write_scene(frame_dir: "str | Path", spec: Mapping[str, Any], arrays: Mapping[str, np.ndarray],
                 images: Mapping[str, np.ndarray]) -> Path:
     """One request folder: scene.json, meshes.npz (spec["meshes"]) and sRGB uint8 RGB images as PNG."""
@@ -77,6 +107,16 @@ def write_scene(frame_dir: "str | Path", spec: Mapping[str, Any], arrays: Mappin
     return frame_dir
 
 
+def _pump(stream, lines: "queue.Queue[str]") -> None:
+    """Copy a worker's stdout lines onto a queue; "" when it closes (the worker exited)."""
+    try:
+        for line in iter(stream.readline, ""):
+            lines.put(line)
+    except (OSError, ValueError):
+        pass
+    lines.put("")
+
+
 class CyclesWorker:
     """One Blender process answering render requests over a pipe (see worker.py for the protocol)."""
 
@@ -84,6 +124,7 @@ class CyclesWorker:
         self.python = Path(python) if python is not None else require_blender_python()
         self.log_path = Path(log) if log is not None else None
         self._proc: subprocess.Popen | None = None
+        self._lines: "queue.Queue[str]" = queue.Queue()
         self._log = None
         self.info: dict[str, Any] = {}
 
@@ -103,31 +144,58 @@ class CyclesWorker:
                                           stdout=subprocess.PIPE, stderr=self._log, env=env, text=True, bufsize=1)
         except OSError as exc:
             raise RendererError(f"cannot start the Blender worker ({exc})", self.python) from None
-        self.info = self._ask({"cmd": "ping"}, where=self.python)
-        if int(self.info.get("protocol", -1)) != PROTOCOL_VERSION:
+        # one reader thread per process: replies arrive on a queue, so a wait can time out
+        self._lines = queue.Queue()
+        threading.Thread(target=_pump, args=(self._proc.stdout, self._lines), daemon=True).start()
+        self.info = self._ask({"cmd": "ping"}, where=self.python, timeout=handshake_timeout())
+        if self.info.get("protocol") != PROTOCOL_VERSION:
             self.close()
             raise RendererError(f"Blender worker speaks protocol {self.info.get('protocol')}, expected "
                                 f"{PROTOCOL_VERSION}", WORKER_SCRIPT)
         return self.info
 
-    def _ask(self, request: Mapping[str, Any], *, where: "str | Path") -> dict[str, Any]:
+    def _ask(self, request: Mapping[str, Any], *, where: "str | Path", timeout: "float | None" = None) -> dict[str, Any]:
+        """Send one request, wait for its one-line JSON reply (at most `timeout` seconds when given).
+        A worker that exits, stays silent past the timeout or answers with anything but a JSON object is
+        stopped, and the frame (or the run's start) fails with one line naming the interpreter or frame."""
         proc = self._proc
         assert proc is not None and proc.stdin is not None and proc.stdout is not None
+        cmd = request.get("cmd")
+        log = f"; its log: {self.log_path}" if self.log_path is not None else ""
         try:
             proc.stdin.write(json.dumps(dict(request)) + "\n")
             proc.stdin.flush()
-            line = proc.stdout.readline()
+            line = self._lines.get(timeout=timeout)
         except (BrokenPipeError, OSError):
             line = ""
+        except queue.Empty:
+            self._stop()
+            raise RendererError(f"the Blender worker did not answer {cmd} within {timeout:g} s (set "
+                                f"CHOCAFF_CYCLES_HANDSHAKE_S to wait longer; is this Blender's Python?){log}",
+                                where) from None
         if not line:
             code = proc.wait()
             self._proc = None
-            log = f"; its log: {self.log_path}" if self.log_path is not None else ""
-            raise RendererError(f"the Blender worker exited (status {code}) during {request.get('cmd')}{log}", where)
-        reply = json.loads(line)
+            raise RendererError(f"the Blender worker exited (status {code}) during {cmd}{log}", where)
+        try:
+            reply = json.loads(line)
+        except (json.JSONDecodeError, RecursionError):
+            reply = None
+        if not isinstance(reply, dict):
+            self._stop()
+            raise RendererError(f"the Blender worker answered {cmd} with {line.strip()[:80]!r}, not chocaff's "
+                                f"JSON protocol (is this Blender's Python with bpy?){log}", where)
         if not reply.get("ok"):
             raise RendererError(f"Cycles: {reply.get('error', 'unknown error')}", where)
         return reply
+
+    def _stop(self) -> None:
+        """Kill a worker that broke the protocol (its next request starts a fresh one)."""
+        proc, self._proc = self._proc, None
+        if proc is not None:
+            with contextlib.suppress(OSError):
+                proc.kill()
+            proc.wait()
 
     def render(self, frame_dir: "str | Path") -> dict[str, np.ndarray]:
         """Render the scene in `frame_dir` (written by `write_scene`) -> {"rgba", "catcher", "index"} float32."""
