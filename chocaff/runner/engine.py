@@ -296,24 +296,12 @@ def _dumps(row: dict[str, Any]) -> str:
 
 
 def _lock_folder(path: Path, out: Path) -> tuple[Any, str | None]:
-    """Refuse a second run writing to the same OUT at the same time (they would fight over files).
+    """Refuse a second run writing to the same OUT at the same time: chocaff.core.folder_lock (re-entrant, so
+    a caller that took it before its first write, as `render` does, keeps it). Returns (hold, warning)."""
+    from chocaff.core.folder_lock import acquire
 
-    Returns (open lock file, warning). Where the file system offers no lock (some
-    network file systems), the run goes on unlocked, but says so: the warning is
-    printed and recorded in report.json.
-    """
-    fh = open(path, "a+")
-    try:
-        import fcntl
-
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        fh.close()
-        raise ChocaffError("another chocaff run is writing to this output folder", out) from None
-    except (ImportError, OSError) as exc:
-        return fh, (f"{out}: no file lock available here ({type(exc).__name__}: {exc}); running unlocked, "
-                    "so make sure no other chocaff run writes to this folder at the same time")
-    return fh, None
+    hold = acquire(out)
+    return hold, hold.warning
 
 
 def _entry_files(entry: dict[str, Any]) -> dict[str, str] | None:
