@@ -798,10 +798,7 @@ def run_new(config: NewDataConfig):
 
 def run_new_full(config: NewDataConfig) -> NewRun:
     """Render every planned frame, then manifests, dataset card, report.json and contact_sheet.png."""
-    from chocaff.render import report
-    from chocaff.dataset.manifest import write_dataset_card, write_split_manifests
-    from chocaff.runner.engine import run_frames
-
+    from chocaff.core import folder_lock
     from chocaff.core.paths import check_output_dir, make_output_dir, refuse_linked_folders
 
     out = check_output_dir(Path(config.out).resolve())
@@ -811,6 +808,15 @@ def run_new_full(config: NewDataConfig) -> NewRun:
         raise ChocaffError("no frames to render (the protocol drops every object/background pair)", out)
     make_output_dir(out)
     refuse_linked_folders(out)
+    with folder_lock.acquire(out):  # before the first write: a refused run leaves OUT as it was
+        return _render_locked(config, out, inputs)
+
+
+def _render_locked(config: NewDataConfig, out: Path, inputs: NewRunInputs) -> NewRun:
+    from chocaff.render import report
+    from chocaff.dataset.manifest import write_dataset_card, write_split_manifests
+    from chocaff.runner.engine import run_frames
+
     tables = _write_extra(out, inputs)
     job = NewFrameJob(config, inputs.frames, inputs.objects, inputs.backgrounds, inputs.grasps, inputs.grasp_root,
                       inputs.grasp_roots)
