@@ -731,7 +731,7 @@ def resolve_inputs(config: NewDataConfig) -> NewRunInputs:
     dropped = sum(protocol.assign(oid, b.name, cats[oid]) is None for oid in ids for b in bgs)
     pairs = protocol.pairs(cats, [b.name for b in bgs])
     frames = plan_frames(pairs, by_object, frames_per_pair=config.frames_per_pair,
-                         table_top_fraction=config.table_top_fraction)
+                         table_top_fraction=config.table_top_fraction, limit=config.limit)
     if config.limit is not None:
         frames = frames[: max(0, int(config.limit))]
     notes = (tuple(f"{name} records no object id: rendered as object {oid}" for name, oid in assigned.items())
