@@ -477,7 +477,9 @@ class NewFrameJob:
         """The frame's clutter on a virtual support plane (when enabled): everyday objects and other containers
         of the run's library (--distractors), a second arm (--second-hand); (draw, mesh, camera pose) each."""
         cfg = self.config
-        if not ((cfg.distractors or cfg.second_hand) and bg.surface == "virtual"):
+        from chocaff.scene.distractors import clutter_stands
+
+        if not clutter_stands(cfg.tablecloth, cfg.distractors, cfg.second_hand, bg.surface):
             return ()
         from chocaff.choc.poses import transform, world_from_hand, world_from_object, world_to_camera
         from chocaff.scene.distractors import (Shape, distractor_mesh_cached, place_clutter, world_from_distractor,
