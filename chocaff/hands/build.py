@@ -171,8 +171,10 @@ def build_grasp_folder(
     Every file is written atomically; the tables are written last, so an
     interrupted build leaves the previous tables in place.
     """
+    from chocaff.core.paths import make_output_dir
     from chocaff.mesh import library
-    out = Path(out)
+
+    out = make_output_dir(out)  # out/meshes: never through a link planted there
     ids = list(range(len(library.SPECS))) if object_ids is None else [int(i) for i in object_ids]
     model = model or hand_model()
     rows: list[dict] = []

@@ -44,10 +44,14 @@ def own_grasps(usd: Path, object_id: int, *, assigned: bool = False, hand: str |
     from chocaff.hands.build import grasp_rows, hand_model, write_tables
     from chocaff.mesh.usd_io import read_labelled_usd
 
+    from chocaff.core.paths import check_output_dir, refuse_linked_path
+
     usd = Path(usd)
     folder = cache_folder(usd, int(object_id) if assigned else None, hand)
+    refuse_linked_path(usd.parent, folder / "meshes")  # chocaff's own folder in the user's: never through a link
     if (folder / GRASP_TABLE).is_file():
         return folder
+    check_output_dir(folder, "the grasp cache beside the container")  # read-only: one line before fitting
     model = hand_model(hand) if hand else hand_model()
     lm = read_labelled_usd(usd)
     built = grasp_rows(int(object_id), lm.mesh, lm.category, model=model, symmetric=False)
