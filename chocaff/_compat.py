@@ -50,7 +50,7 @@ MOVED: dict[str, str] = {
 #: old module -> the modules its names went to, lowest layer first (split after 0.2: one job per module)
 SPLIT: dict[str, tuple[str, ...]] = {
     "chocaff.runner.engine": (
-        "chocaff.runner.records", "chocaff.runner.seeds", "chocaff.runner.shards", "chocaff.runner.lock",
+        "chocaff.runner.records", "chocaff.runner.seeds", "chocaff.runner.shards",
         "chocaff.runner.disk", "chocaff.runner.attempt", "chocaff.runner.journal", "chocaff.runner.driver",
     ),
 }

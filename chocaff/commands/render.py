@@ -111,6 +111,12 @@ def register(app: typer.Typer) -> None:
             mode = "new data (without --choc)" if choc is not None else "render --choc"
             raise ChocaffError(f"{flags} only appl{'y' if len(wrong) > 1 else 'ies'} to {mode}; remove {'them' if len(wrong) > 1 else 'it'}")
         _check_options(out=out or Path(D.NEW_OUT), workers=workers)
+        from chocaff.scene.distractors import clutter_option_problem
+
+        problem = clutter_option_problem(tablecloth, "distractors" in given and distractors,
+                                         "second_hand" in given and second_hand)
+        if problem:
+            raise ChocaffError(problem)
         if choc is None:
             code = _render_new(out=out or Path(D.NEW_OUT), protocol=protocol or D.NEW_PROTOCOL, seed=seed,
                                frames_per_pair=frames_per_pair, table_top_fraction=table_top_fraction,
@@ -213,9 +219,9 @@ def _render_new(*, out: Path, protocol: str, seed: int, frames_per_pair: int, ta
                           look=Look.from_options(light, shadows, camera_effects))
     select(gl)
     if renderer != "raster":
-        from renderers.cycles.client import require_blender_python
+        from renderers.cycles.client import check_blender_python, require_blender_python
 
-        require_blender_python()  # fail before any frame: `chocaff setup-cycles` builds it
+        check_blender_python(require_blender_python())  # fail before any frame: `chocaff setup-cycles` builds it
     console = Console()
     run = run_new_full(config, options)
     done_now = len(run.result.records) - run.result.skipped + len(run.result.failures)

@@ -60,14 +60,15 @@ class RenderConfig:
     def __post_init__(self) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ChocaffError(f"--seed must be a non-negative integer, got {self.seed!r}")
-        if self.frames_per_pair < 1:
-            raise ChocaffError(f"--frames-per-pair must be at least 1, got {self.frames_per_pair}")
+        from chocaff.core.limits import check_frames
+
+        check_frames(self.frames_per_pair, "--frames-per-pair")
         if not 0.0 <= self.table_top_fraction <= 1.0:
             raise ChocaffError(f"--table-top-fraction must be within 0..1, got {self.table_top_fraction}")
         if not 0.0 <= self.max_clip < 1.0:
             raise ChocaffError(f"--max-clip must be within 0..1, got {self.max_clip}")
-        if self.limit is not None and self.limit < 1:
-            raise ChocaffError(f"--limit must be at least 1 (the number of planned frames to render), got {self.limit}")
+        if self.limit is not None:
+            check_frames(self.limit, "--limit")
         if self.renderer not in defaults.RENDERERS:
             raise ChocaffError(f"--renderer must be one of {', '.join(defaults.RENDERERS)}, got {self.renderer!r}")
         if self.distractor_labels not in DISTRACTOR_LABEL_MODES:
@@ -103,8 +104,10 @@ class RunOptions:
     cycles_threads: int = defaults.CYCLES_THREADS  # per Blender process; 0: cores // workers (1 per Ray actor)
 
     def __post_init__(self) -> None:
-        if self.workers is not None and self.workers < 1:
-            raise ChocaffError(f"--workers must be at least 1, got {self.workers}")
+        if self.workers is not None:
+            from chocaff.core.limits import check_workers
+
+            check_workers(self.workers, "--workers")
         if self.cycles_threads < 0:
             raise ChocaffError(f"--cycles-threads must not be negative, got {self.cycles_threads}")
 

@@ -1,7 +1,7 @@
 """Default values of `chocaff render`, in one place.
 
 The CLI (which must import nothing heavy so `--help` stays fast) and the run
-configurations (`NewDataConfig`, `ChocRenderConfig`) both read them here, so a
+configurations (`RenderConfig`, `RunOptions`, `ChocRenderConfig`) both read them here, so a
 default cannot differ between `chocaff render` and the Python API.
 """
 

@@ -95,9 +95,7 @@ def resolve_inputs(config: "RenderConfig") -> RunInputs:
     dropped = sum(protocol.assign(oid, b.name, cats[oid]) is None for oid in ids for b in bgs)
     pairs = protocol.pairs(cats, [b.name for b in bgs])
     frames = plan_frames(pairs, by_object, frames_per_pair=config.frames_per_pair,
-                         table_top_fraction=config.table_top_fraction)
-    if config.limit is not None:
-        frames = frames[: max(0, int(config.limit))]
+                         table_top_fraction=config.table_top_fraction, limit=config.limit)
     notes = (tuple(f"{name} records no object id: rendered as object {oid}" for name, oid in assigned.items())
              + fit_notes + tuple(f"object {oid} has no grasps: table-top frames only" for oid in ids if oid not in by_object))
     arms = arm_infos(grasp_root, grasp_roots, {g.id for g in grasps.values() if g.object_id in objects})

@@ -37,10 +37,8 @@ def run_new(config: RenderConfig, options: RunOptions = RunOptions()) -> "RunRes
 
 def run_new_full(config: RenderConfig, options: RunOptions = RunOptions()) -> NewRun:
     """Render every planned frame, then manifests, dataset card, report.json and contact_sheet.png."""
+    from chocaff.core import folder_lock
     from chocaff.core.paths import check_output_dir, make_output_dir, refuse_linked_folders
-    from chocaff.dataset.manifest import write_dataset_card, write_split_manifests
-    from chocaff.render import report
-    from chocaff.runner.driver import run_frames
 
     out = check_output_dir(Path(options.out).resolve())
     inputs = resolve_inputs(config)
@@ -48,6 +46,16 @@ def run_new_full(config: RenderConfig, options: RunOptions = RunOptions()) -> Ne
         raise ChocaffError("no frames to render (the protocol drops every object/background pair)", out)
     make_output_dir(out)
     refuse_linked_folders(out)
+    with folder_lock.acquire(out):  # before the first write: a refused run leaves OUT as it was
+        return _render_locked(config, options, out, inputs)
+
+
+def _render_locked(config: RenderConfig, options: RunOptions, out: Path, inputs: RunInputs) -> NewRun:
+    """run_new_full's writing part, under the output folder's lock."""
+    from chocaff.dataset.manifest import write_dataset_card, write_split_manifests
+    from chocaff.render import report
+    from chocaff.runner.driver import run_frames
+
     tables = write_extra_tables(out, inputs)
     job = NewFrameJob(config, out, inputs, cycles_threads=options.blender_threads())
     result = run_frames(job, [f.index for f in inputs.frames], out, workers=options.workers, executor=options.executor,

@@ -18,7 +18,7 @@ from typing import Any, Iterable
 
 from chocaff.core import atomic
 from chocaff.core.images import sha256_file
-from chocaff.runner.lock import LOCK_FILE, take_output_lock
+from chocaff.core.folder_lock import acquire
 from chocaff.runner.records import FrameOutcome
 from chocaff.runner.shards import index_key
 
@@ -44,7 +44,9 @@ class Journal:
         self.path = self.dir / JOURNAL_FILE
         self.fingerprint = fingerprint
         self.dir.mkdir(parents=True, exist_ok=True)
-        self._lock, lock_warning = take_output_lock(self.dir / LOCK_FILE, out)
+        # the output folder's one writer (re-entrant inside `render`'s own hold, taken before its first write)
+        self._lock = acquire(out)
+        lock_warning = self._lock.warning
         self.warnings: tuple[str, ...] = (lock_warning,) if lock_warning else ()
         self.entries: dict[str, str] = self._load() if resume else {}
         header = {"kind": "header", "version": JOURNAL_VERSION, "fingerprint": fingerprint}
