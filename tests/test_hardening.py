@@ -388,7 +388,7 @@ def test_unusable_output_paths_are_refused_up_front(tmp_path: Path) -> None:
         (["crop", str(src), "--out", str(afile / "c"), "--no-progress"], "lies under"),
         (["check", str(src), "--json", str(afile / "r.json"), "--no-progress"], "lies under"),
         (["preview", str(src), "-o", str(tmp_path)], "is a folder"),
-        (["render", "--limit", "0", "--out", str(tmp_path / "o")], "--limit must be at least 1"),
+        (["render", "--limit", "0", "--out", str(tmp_path / "o")], "--limit must be within 1.."),
     ):
         res = _cli(args)
         assert res.exit_code == 1 and fragment in res.output, (args, res.output)
@@ -529,8 +529,6 @@ def test_quick_face_count_matches_trimesh(tmp_path: Path, fmt: str) -> None:
 
 
 def test_check_verifies_the_choc_root_and_reports_extra_files(tmp_path: Path) -> None:
-    from dataclasses import replace
-
     from chocaff.dataset.check import check_dataset
     from chocaff.render.config import RenderConfig, RunOptions
     from chocaff.render.new import run_new_full
@@ -540,7 +538,8 @@ def test_check_verifies_the_choc_root_and_reports_extra_files(tmp_path: Path) ->
     out = tmp_path / "out"
     cfg = RenderConfig(seed=5, frames_per_pair=1, objects=lib, grasps=gdir, limit=2,
                        background_names=("000000.png", "000001.png"))
-    run_new_full(cfg, RunOptions(out=out, workers=1, progress=False, contact_sheet=False))
+    opts = RunOptions(out=out, workers=1, progress=False, contact_sheet=False)
+    run_new_full(cfg, opts)
     listed = (out / HASH_LIST).read_text().splitlines()
     assert any("/annotations/" in ln for ln in listed) and any("extra/grasps/" in ln for ln in listed)
     assert check_dataset(out).ok, check_dataset(out).errors
@@ -558,6 +557,6 @@ def test_check_verifies_the_choc_root_and_reports_extra_files(tmp_path: Path) ->
     assert (str(depth[0]), "sha256 differs from files.sha256") in errors
     assert (str(stray), "extra file: no manifest row or hash list names it") in errors
     # and a resumed render of the same command puts the root back
-    run_new_full(replace(cfg))
+    run_new_full(cfg, opts)
     stray.unlink()
     assert check_dataset(out).ok

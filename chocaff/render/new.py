@@ -38,14 +38,13 @@ def run_new(config: RenderConfig, options: RunOptions = RunOptions()) -> "RunRes
 def run_new_full(config: RenderConfig, options: RunOptions = RunOptions()) -> NewRun:
     """Render every planned frame, then manifests, dataset card, report.json and contact_sheet.png."""
     from chocaff.core import folder_lock
-    from chocaff.core.paths import check_output_dir, make_output_dir, refuse_linked_folders
+    from chocaff.core.paths import check_output_dir, make_output_dir
 
     out = check_output_dir(Path(options.out).resolve())
     inputs = resolve_inputs(config)
     if not inputs.frames:
         raise ChocaffError("no frames to render (the protocol drops every object/background pair)", out)
-    make_output_dir(out)
-    refuse_linked_folders(out)
+    make_output_dir(out)  # refuses links planted inside OUT
     with folder_lock.acquire(out):  # before the first write: a refused run leaves OUT as it was
         return _render_locked(config, options, out, inputs)
 

@@ -21,7 +21,7 @@ from typing import Callable, Sequence
 
 from chocaff.core import atomic
 from chocaff.core.errors import ChocaffError
-from chocaff.core.paths import make_output_dir, refuse_linked_folders
+from chocaff.core.paths import make_output_dir
 from chocaff.dataset.manifest import FINISHED, HASH_LIST, FrameRecord, write_run_state
 from chocaff.runner.disk import DiskUse, is_disk_full
 from chocaff.runner.journal import Journal, remove_stray_temp_files, verified
@@ -65,8 +65,7 @@ def run_frames(
         raise ChocaffError(f"unknown executor {executor!r} (expected {' or '.join(EXECUTORS)})")
     if workers is not None and workers < 1:
         raise ChocaffError(f"--workers must be at least 1, got {workers}")
-    out = make_output_dir(out, "--out")
-    refuse_linked_folders(out)
+    out = make_output_dir(out, "--out")  # refuses links planted inside OUT
     wanted = sorted({str(i) for i in indices}, key=index_key)
     fingerprint = job.fingerprint() if callable(getattr(job, "fingerprint", None)) else None  # type: ignore[attr-defined]
     space = DiskUse(out)
