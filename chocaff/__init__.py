@@ -1,6 +1,6 @@
 """chocaff: mixed-reality training data for affordance segmentation of hand-held containers."""
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 from chocaff import _compat as _compat  # noqa: E402
 
