@@ -1,4 +1,4 @@
-"""Cost per frame of the new scene content, before/after in one run (issue 15).
+"""Cost per frame of the new scene content, before/after in one run.
 
     .venv/bin/python benchmarks/bench_content.py               # 24 frames per row, one worker
     .venv/bin/python benchmarks/bench_content.py --frames 96

@@ -1,4 +1,4 @@
-"""The default run before and after the content of issue 15, in one run of this script.
+"""The default run before and after, in one run of this script.
 
     bash .ci/setup bench && .venv/bin/python benchmarks/bench_default.py                 # 16 + 32 frames per side
     .venv/bin/python benchmarks/bench_default.py --frames 24 --before 1a8f04c --full    # + the whole default run

@@ -72,7 +72,7 @@ def scaling(object_id: int, levels: int) -> list[dict]:
 def refusal(n_faces: int = 2_000_896) -> float:
     sys.path.insert(0, str(ROOT))
     sys.path.insert(0, str(ROOT / "tests"))
-    from test_hardening import _binary_ply
+    from test_bad_input import _binary_ply
 
     from chocaff.commands.label_mesh import label_one
     from chocaff.core.errors import ChocaffError

@@ -5,7 +5,7 @@
     .venv/bin/python benchmarks/bench_look.py --frames 24 --sheet docs/look_before_after.png
 
 For each look -- `flat` (key + fill + ambient, no plane shadow, no camera effects: the raster path
-before issue 12) and `full` (environment light, shadows, camera effects: the default) -- the first N
+before environments) and `full` (environment light, shadows, camera effects: the default) -- the first N
 planned frames of the default `chocaff render` run are rendered into a fresh folder, one worker,
 in this process, after a 2-frame warm-up run (imports, shader compilation) that neither is charged for. Reported:
 - throughput: frames/s end to end (worker start-up and mesh loading included), full / flat ratio;

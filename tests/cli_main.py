@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from chocaff.core.errors import USER_ERRORS, ChocaffError
+
 
 def run_main(args: list[str], capsys) -> tuple[int, str]:
     """(exit status, stderr) of `chocaff ARGS`; a refusal must be exactly one line."""
@@ -59,3 +61,39 @@ def tree_state(root: Path) -> dict[str, tuple[str, int]]:
         if p.is_file():
             out[p.relative_to(root).as_posix()] = (hashlib.sha256(p.read_bytes()).hexdigest(), p.stat().st_mtime_ns)
     return out
+
+
+class CliResult:
+    def __init__(self, exit_code: int, output: str) -> None:
+        self.exit_code, self.output = exit_code, output
+
+
+def cli(args: list[str]) -> CliResult:
+    """Run the CLI through typer's CliRunner as `chocaff.cli.main` would report it: a user error is one line and
+    exit 1; anything else fails the test."""
+    from typer.testing import CliRunner
+
+    from chocaff.cli import app
+
+    res = CliRunner().invoke(app, args)
+    exc = res.exception
+    if exc is None or isinstance(exc, SystemExit):
+        return CliResult(res.exit_code, res.output)
+    if isinstance(exc, USER_ERRORS):
+        return CliResult(1, res.output + f"error: {exc}\n")
+    raise exc  # a traceback: the test fails with it
+
+
+def one_line(exc: ChocaffError) -> str:
+    text = str(exc)
+    assert "\n" not in text and "Traceback" not in text
+    return text
+
+
+def mount_tmpfs(path: Path, size: str) -> bool:
+    """Mount a tmpfs of `size` at `path` (root only); False where that is not possible."""
+    path.mkdir(parents=True, exist_ok=True)
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        return False
+    return subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(path)],
+                          capture_output=True).returncode == 0

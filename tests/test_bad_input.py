@@ -20,10 +20,11 @@ import chocaff.core.images as images
 from _dataset_factory import build_dataset, tamper_rows
 from chocaff.core.errors import ChocaffError
 from chocaff.core.images import sha256_file, write_label_png, write_png
-from cli_main import make_read_only, read_only_folder, run_main, tree_state
+from cli_main import make_read_only, read_only_folder, run_main
 from test_limits import _cup_mesh
 from test_safety_paths import _own_container
 from test_upgrade import _old_palette_png
+from cli_main import cli, mount_tmpfs, one_line
 
 TESTS = Path(__file__).resolve().parent
 REPO = TESTS.parent
@@ -306,3 +307,153 @@ def test_override_vectors_of_the_wrong_type_are_refused(tmp_path, value):
     with pytest.raises(ChocaffError, match="expected three finite numbers") as info:
         read_overrides(path)
     assert str(path) in str(info.value)
+
+
+# --------------------------------------------------------------------------- one clear line
+
+
+def test_unusable_output_paths_are_refused_up_front(tmp_path: Path) -> None:
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    src = tmp_path / "ds"
+    build_dataset(src)
+    for args, fragment in (
+        (["render", "--out", str(afile), "--limit", "1"], "is a file, not a folder"),
+        (["render", "--out", str(afile / "sub"), "--limit", "1"], "lies under"),
+        (["crop", str(src), "--out", str(afile / "c"), "--no-progress"], "lies under"),
+        (["check", str(src), "--json", str(afile / "r.json"), "--no-progress"], "lies under"),
+        (["preview", str(src), "-o", str(tmp_path)], "is a folder"),
+        (["render", "--limit", "0", "--out", str(tmp_path / "o")], "--limit must be within 1.."),
+    ):
+        res = cli(args)
+        assert res.exit_code == 1 and fragment in res.output, (args, res.output)
+        assert "Traceback" not in res.output
+    assert not (tmp_path / "o").exists()
+
+
+def test_read_only_output_folder_is_refused_up_front(tmp_path: Path) -> None:
+    from chocaff.core.paths import check_output_dir
+
+    ro = tmp_path / "ro"
+    if os.geteuid() == 0:
+        if not mount_tmpfs(ro, "64k") or subprocess.run(["mount", "-o", "remount,ro", str(ro)]).returncode:
+            pytest.skip("cannot make a read-only mount here")
+    else:
+        ro.mkdir()
+        ro.chmod(0o500)
+    try:
+        with pytest.raises(ChocaffError, match="cannot write in") as info:
+            check_output_dir(ro / "out")
+        assert str(ro / "out") in one_line(info.value)
+    finally:
+        if os.geteuid() == 0:
+            subprocess.run(["umount", "-l", str(ro)], capture_output=True)
+        else:
+            ro.chmod(0o700)
+
+
+@pytest.mark.train
+def test_bad_torch_options_areone_line(tmp_path: Path) -> None:
+    pytest.importorskip("torch")
+    src = tmp_path / "ds"
+    build_dataset(src)
+    res = cli(["train", str(src), "--out", str(tmp_path / "run"), "--max-steps", "-1", "--no-progress"])
+    assert res.exit_code == 1 and "--max-steps must be 0 or more" in res.output
+    assert not (tmp_path / "run").exists()
+    from chocaff.acanet.trainer import resolve_device
+
+    with pytest.raises(ChocaffError, match="--device must be auto, cpu, cuda or cuda:N, got 'tpu'"):
+        resolve_device("tpu")
+
+
+def test_label_mesh_on_a_directory_says_so(tmp_path: Path) -> None:
+    res = cli(["label-mesh", str(tmp_path), "-c", "nonstem", "-o", str(tmp_path / "x.usdc")])
+    assert res.exit_code == 1 and "is a directory" in res.output
+
+
+def test_wrong_size_choc_mask_is_blamed_on_the_mask(tmp_path: Path) -> None:
+    """One frame: the camera comes from the photo, so the (wrong) mask is the file named."""
+    from chocaff.choc.layout import frame_path
+    from chocaff.core.images import write_png
+    from chocaff.render.choc import probe_intrinsics
+
+    write_png(frame_path(tmp_path, "rgb", 1), np.zeros((120, 160, 3), np.uint8))
+    write_png(frame_path(tmp_path, "mask", 1), np.zeros((60, 80), np.uint8))
+    cam = probe_intrinsics(tmp_path, [1])
+    assert (cam.width, cam.height) == (160, 120)
+
+
+def test_usd_wrapper_records_every_composed_file(tmp_path: Path) -> None:
+    from pxr import Usd, UsdGeom
+
+    from chocaff.commands.label_mesh import label_one
+    from chocaff.core.images import sha256_file
+    from chocaff.mesh.library import generate
+
+    g = generate(29)
+    inner = tmp_path / "geometry" / "cup.usda"
+    inner.parent.mkdir()
+    stage = Usd.Stage.CreateNew(str(inner))
+    UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
+    m = UsdGeom.Mesh.Define(stage, "/cup")
+    m.CreatePointsAttr([tuple(map(float, v)) for v in g.mesh.vertices])
+    m.CreateFaceVertexCountsAttr([3] * len(g.mesh.faces))
+    m.CreateFaceVertexIndicesAttr([int(i) for i in g.mesh.faces.ravel()])
+    stage.SetDefaultPrim(m.GetPrim())
+    stage.GetRootLayer().Save()
+    wrapper = tmp_path / "wrapper.usda"
+    w = Usd.Stage.CreateNew(str(wrapper))
+    UsdGeom.SetStageUpAxis(w, UsdGeom.Tokens.z)
+    w.DefinePrim("/obj").GetReferences().AddReference("geometry/cup.usda")
+    w.GetRootLayer().Save()
+    lm, _, loaded = label_one(wrapper, category="nonstem", object_id=None, up="z", unit="m", overrides_path=None)
+    assert loaded.sha256 == sha256_file(wrapper)
+    assert lm.meta["source_composed_sha256"] == {"geometry/cup.usda": sha256_file(inner)}
+
+# --------------------------------------------------------------------------- scans at real sizes
+
+
+def _binary_ply(path: Path, n_faces: int) -> None:
+    """A flat strip of n_faces triangles as binary PLY (written directly: fast at any size)."""
+    n = n_faces // 2 + 1
+    xs = np.arange(n, dtype=np.float32) * 1e-4
+    verts = np.zeros((2 * n, 3), np.float32)
+    verts[0::2, 0] = xs
+    verts[1::2, 0] = xs
+    verts[1::2, 1] = 1e-3
+    i = np.arange(n_faces)
+    a = i + (i % 2) * 0
+    faces = np.stack([a, a + 1, a + 2], axis=1).astype(np.int32)
+    rec = np.zeros(n_faces, dtype=[("n", "u1"), ("f", "<i4", (3,))])
+    rec["n"], rec["f"] = 3, faces
+    header = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(verts)}\nproperty float x\nproperty float y\n"
+              f"property float z\nelement face {n_faces}\nproperty list uchar int vertex_indices\nend_header\n")
+    path.write_bytes(header.encode() + verts.astype("<f4").tobytes() + rec.tobytes())
+
+
+def test_oversized_scan_is_refused_from_its_header_before_loading(tmp_path: Path, monkeypatch) -> None:
+    import chocaff.mesh.meshio as meshio
+    from chocaff.commands.label_mesh import label_one
+    from chocaff.mesh.labeller import MAX_FACES
+
+    big = tmp_path / "scan.ply"
+    _binary_ply(big, MAX_FACES + 2)
+    monkeypatch.setattr(meshio, "read_mesh", lambda *a, **k: pytest.fail("the oversized mesh was loaded"))
+    with pytest.raises(ChocaffError, match="above the labeller's limit") as info:
+        label_one(big, category="nonstem", object_id=None, up="z", unit="m", overrides_path=None)
+    assert f"{MAX_FACES + 2:,} faces" in one_line(info.value) and "decimate" in str(info.value)
+
+
+@pytest.mark.parametrize("fmt", ["ply", "stl", "obj", "off", "glb"])
+def test_quick_face_count_matches_trimesh(tmp_path: Path, fmt: str) -> None:
+    import trimesh
+
+    from chocaff.mesh.meshio import quick_face_count
+
+    mesh = trimesh.creation.icosphere(subdivisions=3)
+    path = tmp_path / f"m.{fmt}"
+    mesh.export(path)
+    assert quick_face_count(path) == len(trimesh.load(path, force="mesh", process=False).faces) == len(mesh.faces)
+    if fmt == "stl":
+        (tmp_path / "a.stl").write_bytes(trimesh.exchange.stl.export_stl_ascii(mesh).encode())
+        assert quick_face_count(tmp_path / "a.stl") == len(mesh.faces)

@@ -1,4 +1,4 @@
-"""Other containers and a second arm as clutter (issue 15), on real renders of small frames.
+"""Other containers and a second arm as clutter, on real renders of small frames.
 
 Oracles that are not the code under test: the frames are rebuilt from the manifest's recorded draws with the
 public pose functions and an independent label render (not the job's `_label_views`); 3D clearance is measured

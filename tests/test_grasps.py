@@ -109,7 +109,7 @@ def _edge_crossings(mesh: trimesh.Trimesh) -> int:
 
 
 def test_no_bundled_arm_passes_through_itself(table):
-    """The skinned arm's creases never fold through the skin (issue 15), on every right-hand grasp (left ones are
+    """The skinned arm's creases never fold through the skin, on every right-hand grasp (left ones are
     their exact mirror images, tested below), by an independent ray cast along every mesh edge."""
     bad = {}
     for gid, g in table.items():

@@ -1,6 +1,6 @@
 """The geometric labeller on the bundled library and on third-party-style meshes.
 
-Pass marks are the figures README states as measured (issue 10): 100.00% of surface area agrees with the
+Pass marks are the figures README states as measured: 100.00% of surface area agrees with the
 library's construction labels; on meshes built differently (CSG, separate handle, damaged like real files)
 100.0% of the cavity area is contain and >= 98.5% of the outer area graspable (the original targets were 99%
 and 95%).

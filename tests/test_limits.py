@@ -13,12 +13,12 @@ import struct
 import zlib
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from _dataset_factory import build_dataset
 from chocaff.core.errors import ChocaffError
 from cli_main import run_main
+from cli_main import one_line
 
 TESTS = Path(__file__).resolve().parent
 SAMPLE = TESTS / "data" / "choc-sample"
@@ -204,3 +204,32 @@ def test_render_choc_refuses_photos_beyond_the_limit_before_rendering(tmp_path, 
                           "--no-progress"], capsys)
     assert code == 1 and "20000x15000 is not an image size within 1..8192" in err and str(rgb) in err
     assert not out.exists()
+
+
+# --------------------------------------------------------------------------- decompression bombs
+
+
+def _png_claiming(w: int, h: int) -> bytes:
+    """A small, well-formed PNG header claiming w x h RGB pixels (its data is a few KB of zeros)."""
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data) & 0xFFFFFFFF)
+
+    ihdr = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", ihdr) + chunk(b"IDAT", zlib.compress(b"\0" * 400_000, 9)) + chunk(b"IEND", b"")
+
+
+@pytest.mark.parametrize("side", [11000, 20000])
+def test_bomb_png_is_refused_before_decoding(tmp_path: Path, side: int) -> None:
+    from chocaff.core.images import MAX_IMAGE_PIXELS, read_image
+    from chocaff.scene.backgrounds import read_backgrounds
+
+    assert side * side > MAX_IMAGE_PIXELS
+    bg = tmp_path / "bgs"
+    bg.mkdir()
+    bomb = bg / "000000.png"
+    bomb.write_bytes(_png_claiming(side, side))
+    assert bomb.stat().st_size < 10_000
+    for call in (lambda: read_image(bomb), lambda: read_image(bomb, mode="label"), lambda: read_backgrounds(bg)):
+        with pytest.raises(ChocaffError, match=f"claims {side}x{side} pixels") as info:
+            call()
+        assert str(bomb) in one_line(info.value)

@@ -1,4 +1,4 @@
-"""Object ids for containers that bring none (issue 15, "your own containers, held").
+"""Object ids for containers that bring none (your own containers, held).
 
 `label-mesh` without `--object-id` and `render --objects DIR` over files that record no id both number them by
 one rule (chocaff.mesh.label_library.assign_object_ids): sorted file names, the lowest free ids at or above 1000,

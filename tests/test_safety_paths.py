@@ -18,6 +18,16 @@ from _dataset_factory import build_dataset, tamper_rows
 from chocaff.core.errors import ChocaffError
 from cli_main import run_main, tree_state
 from test_upgrade import _old_palette_png
+import json
+import os
+from chocaff.dataset.manifest import (
+    read_dataset_card,
+)
+from chocaff.runner.driver import run_frames
+from runner_jobs import NoiseJob, names
+from cli_main import cli, one_line
+
+TESTS = Path(__file__).resolve().parent
 
 
 def _sha(path: Path) -> str:
@@ -179,3 +189,85 @@ def test_build_library_never_deletes_a_file_its_index_names_outside_the_folder(t
     assert code == 1 and "leaves the root" in err and "object 29" in err
     assert victim.read_bytes() == b"someone's work"
     assert sorted(p.name for p in out.iterdir()) == ["object_datastructure.json"]  # refused before building
+
+
+# --------------------------------------------------------------------------- paths stay inside their root
+
+
+def _escaping_row(r: dict) -> dict:
+    if r["index"] != "000001":
+        return r
+    return {**r, "files": {**r["files"], "rgb": "training/../../secret.png"}}
+
+
+def test_manifest_row_leaving_the_dataset_is_refused_by_every_reader(tmp_path: Path) -> None:
+    root = tmp_path / "box" / "ds"
+    build_dataset(root)
+    secret = tmp_path / "box" / "secret.png"
+    shutil.copy(root / "training" / "rgb" / "000001.png", secret)
+    tamper_rows(root, "training", _escaping_row)
+    before = sorted(p.name for p in (tmp_path / "box").iterdir())
+
+    res = cli(["split", str(root), "--protocol", "default"])
+    assert res.exit_code == 1
+    assert "manifest.jsonl" in res.output and "frame 000001, rgb" in res.output and "leaves the root" in res.output
+    assert os.stat(secret).st_nlink == 1  # not hard-linked into the dataset
+    res = cli(["crop", str(root), "--out", str(tmp_path / "crops"), "--size", "32", "--no-progress"])
+    assert res.exit_code == 1 and "leaves the root" in res.output
+    assert not list((tmp_path / "crops").rglob("*.png")) if (tmp_path / "crops").exists() else True
+    res = cli(["check", str(root), "--no-progress"])
+    assert res.exit_code == 1 and "leaves the root" in res.output
+    assert sorted(p.name for p in (tmp_path / "box").iterdir()) == before
+
+
+def test_symlinked_file_pointing_outside_is_not_read(tmp_path: Path) -> None:
+    root = tmp_path / "ds"
+    build_dataset(root)
+    outside = tmp_path / "outside.png"
+    shutil.copy(root / "training" / "rgb" / "000001.png", outside)
+    (root / "training" / "rgb" / "000001.png").unlink()
+    (root / "training" / "rgb" / "000001.png").symlink_to(outside)
+    from chocaff.dataset.reader import open_dataset
+
+    ds = open_dataset(root)
+    with pytest.raises(ChocaffError, match="resolves outside"):
+        ds.read(ds.records("training")[0], "rgb")
+
+
+def test_split_names_must_be_plain_folder_names(tmp_path: Path) -> None:
+    from chocaff.dataset.protocol import read_protocol
+
+    root = tmp_path / "ds"
+    build_dataset(root)
+    card = json.loads((root / "dataset.json").read_text())
+    card["splits"].append("../../elsewhere")
+    (root / "dataset.json").write_text(json.dumps(card))
+    with pytest.raises(ChocaffError, match="not a plain folder name"):
+        read_dataset_card(root)
+    proto = tmp_path / "p.toml"
+    proto.write_text('name = "x"\n[[split]]\nname = "../../evil"\nrole = "training"\nobjects = "all"\nbackgrounds = "all"\n')
+    with pytest.raises(ChocaffError, match="not a plain folder name") as info:
+        read_protocol(proto)
+    assert str(proto) in one_line(info.value)
+
+# --------------------------------------------------------------------------- no writes through linked folders
+
+
+def test_symlinked_folder_inside_out_is_never_written_through(tmp_path: Path) -> None:
+    out, elsewhere = tmp_path / "out", tmp_path / "elsewhere"
+    (out).mkdir()
+    elsewhere.mkdir()
+    (out / "training").symlink_to(elsewhere, target_is_directory=True)
+    with pytest.raises(ChocaffError, match="symbolic link") as info:
+        run_frames(NoiseJob(str(out)), names(1, 5), out, workers=1, progress=False)
+    assert str(out / "training") in one_line(info.value)
+    assert list(elsewhere.iterdir()) == []
+    # crop refuses the same planted link
+    src = tmp_path / "ds"
+    build_dataset(src)
+    crops = tmp_path / "crops"
+    crops.mkdir()
+    (crops / "validation").symlink_to(elsewhere, target_is_directory=True)
+    res = cli(["crop", str(src), "--out", str(crops), "--size", "32", "--no-progress"])
+    assert res.exit_code == 1 and "symbolic link" in res.output
+    assert list(elsewhere.iterdir()) == []

@@ -24,7 +24,7 @@ BUNDLED = backgrounds_dir()
 
 def test_room_views_carry_their_geometry_and_licence():
     every = read_backgrounds(BUNDLED)
-    assert len(every) >= 24  # the default set (issue 15: at least 24, at least 8 indoor rooms or tables)
+    assert len(every) >= 24  # the default set: at least 24, at least 8 indoor rooms or tables
     bgs = [b for b in every if b.file.suffix == ".jpg"]  # the HDRI room views
     assert len(bgs) == 28
     assert sum(b.scene == "indoor" for b in bgs) >= 8

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-#: Contact rule (issue 4, the procedural hand): >= 99 % of hand vertices less than 2 mm inside, >= 3 fingertips
-#: within 5 mm. The skinned arm (issue 15) must do better: every vertex less than 2 mm inside, >= 4 fingertips,
+#: Contact rule of the procedural hand: >= 99 % of hand vertices less than 2 mm inside, >= 3 fingertips
+#: within 5 mm. The skinned arm must do better: every vertex less than 2 mm inside, >= 4 fingertips,
 #: and a skin that never passes through itself.
 MAX_PENETRATION = 0.002
 MIN_SHARE_OK = 0.99
