@@ -82,7 +82,7 @@ class FrameDescriber:
         cloth, rows = self._tablecloth(streams, bg)
         plan, attempts, meshes, views = self._pose(streams, index, lm, geom, bg, grasp, rows)
         clutter, clutter_meshes = self._clutter(streams, bg, cloth, rows, plan.annotation, lm, grasp)
-        skin, look_arm, notes = self._skin(streams, grasp)
+        skin, look_arm = self._skin(streams, grasp)
         if look_arm is not None:
             meshes[1] = replace(meshes[1], appearance=look_arm)
         if clutter_meshes:  # they stand clear of object and arm: the frame's z-buffer again, with them in it
@@ -108,7 +108,7 @@ class FrameDescriber:
             support_plane=support_plane(bg.camera_height_m, bg.camera_pitch_deg), footprint_uv=footprint,
             contact_shadow=contact, camera=camera, randomisation=randomisation,
             cycles_seed=int(streams["cycles"].integers(0, 2**31 - 1)), cloth=cloth, clutter=clutter,
-            distractor_labels=cfg.distractor_labels, skin=skin, notes=notes)
+            distractor_labels=cfg.distractor_labels, skin=skin)
         return frame, views
 
     # ------------------------------------------------------------------ its parts
@@ -230,17 +230,17 @@ class FrameDescriber:
         return tuple(draws), meshes
 
     def _skin(self, streams: FrameStreams, grasp: "Grasp | None"):
-        """The held arm's look (chocaff.scene.skin): its draw (recorded), appearance and notes, or Nones for
-        table-top frames and runs with arm_look off."""
+        """The held arm's look (chocaff.scene.skin): its draw (recorded) and appearance, or Nones for table-top
+        frames and runs with arm_look off."""
         if grasp is None or not self.config.arm_look:
-            return None, None, {}
+            return None, None
         from chocaff.scene.skin import arm_look, draw_skin
 
         draw = draw_skin(streams["skin"], sleeves=self.config.sleeves)
         geom = self.assets.arm_geometry(grasp.id)
         if draw.sleeve is not None and geom.wrist_distance is None:
             draw = replace(draw, sleeve=None, sleeve_note="the grasp table gives no forearm direction and arm length")
-        return draw, arm_look(geom, draw), {}
+        return draw, arm_look(geom, draw)
 
     def _light(self, streams: FrameStreams, bg: "Background", photo: np.ndarray):
         """The frame's light, drawn once: the flat light, or an environment matched to the bare photo (the

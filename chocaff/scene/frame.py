@@ -17,7 +17,7 @@ down -z), metres; Blender's camera axes are the same, so Cycles uses the poses u
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Mapping
 
 import numpy as np
@@ -120,7 +120,6 @@ class FrameDescription:
     clutter: tuple = ()  # the clutter draws (chocaff.scene.distractors), in the order of their meshes
     distractor_labels: str = "background"  # how other containers are labelled in `label` (or "affordance")
     skin: "SkinDraw | None" = None
-    notes: dict = field(default_factory=dict)  # what the draws did not make (a sleeve without a forearm, ...)
 
     @property
     def object_mesh(self) -> FrameMesh:
@@ -131,14 +130,11 @@ class FrameDescription:
         """The held object is glass (hybrid runs send these frames to Cycles)."""
         return self.object_mesh.is_glass
 
-    def light_json(self) -> dict:
-        return self.light.to_json()
-
     def record(self) -> dict:
         """The frame's draws for the manifest row (`extra`): light, camera, colour, shadow, cloth, clutter, skin."""
         from chocaff.scene.distractors import clutter_json
 
-        out: dict[str, Any] = {"lighting": self.light_json(), "camera": self.camera,
+        out: dict[str, Any] = {"lighting": self.light.to_json(), "camera": self.camera,
                                "randomisation": self.randomisation, "contact_shadow": self.contact_shadow}
         if self.cloth is not None:
             out["tablecloth"] = self.cloth.to_json()
