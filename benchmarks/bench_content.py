@@ -33,17 +33,18 @@ sys.path.insert(0, str(HERE.parent))
 
 def _run(out: Path, frames: int, workers: int, objects: tuple[int, ...] = tuple(range(6)),
          max_containers: int | None = None, **kw) -> float:
-    from chocaff.render.new import NewDataConfig, run_new_full
+    from chocaff.render.config import RenderConfig, RunOptions
+    from chocaff.render.new import run_new_full
     from chocaff.scene import distractors
 
     shutil.rmtree(out, ignore_errors=True)
-    cfg = NewDataConfig(out=out, object_ids=objects, limit=frames, workers=workers, progress=False,
-                        contact_sheet=False, protocol="choc_aff", **kw)
+    cfg = RenderConfig(object_ids=objects, limit=frames, protocol="choc_aff", **kw)
+    opts = RunOptions(out=out, workers=workers, progress=False, contact_sheet=False)
     keep = distractors.MAX_CONTAINERS
     distractors.MAX_CONTAINERS = keep if max_containers is None else max_containers
     try:
         t = time.perf_counter()
-        run = run_new_full(cfg)
+        run = run_new_full(cfg, opts)
         dt = time.perf_counter() - t
     finally:
         distractors.MAX_CONTAINERS = keep

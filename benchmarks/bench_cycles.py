@@ -6,7 +6,7 @@
     .venv/bin/python benchmarks/bench_cycles.py --sheet docs/cycles_sheet.png   # README's picture, no timing
 
 Every row renders the same frames (the bundled glass cup 29 and cereal box 0, held and standing, over the
-bundled photos) through `chocaff.render.new.NewFrameJob`, the job the runner drives, in this process (one
+bundled photos) through `chocaff.render.job.NewFrameJob`, the job the runner drives, in this process (one
 worker). The first frame of each row is a warm-up (Blender start, mesh loading) and is not counted. Per frame:
 wall seconds, and CPU seconds of this process plus its Blender worker (less sensitive to a loaded machine than
 wall time). Peak memory is the kernel's high-water mark (VmHWM) of the chocaff worker (reset per row) and of
@@ -29,7 +29,9 @@ sys.path.insert(0, str(HERE.parent))
 
 from chocaff.core.camera import CHOC_INTRINSICS  # noqa: E402
 from chocaff.render.cycles import CyclesOptions  # noqa: E402
-from chocaff.render.new import NewDataConfig, NewFrameJob, resolve_inputs  # noqa: E402
+from chocaff.render.config import RenderConfig  # noqa: E402
+from chocaff.render.inputs import resolve_inputs  # noqa: E402
+from chocaff.render.job import NewFrameJob  # noqa: E402
 
 
 def _hwm_mib(pid: int) -> float:
@@ -47,10 +49,11 @@ def _cpu_s(pid: int) -> float:
     return t.user + t.system
 
 
-def run_row(base: NewDataConfig, renderer: str, opts: CyclesOptions | None, frames: int, out: Path) -> dict:
-    cfg = replace(base, out=out, renderer=renderer, cycles=opts)
+def run_row(base: RenderConfig, renderer: str, opts: CyclesOptions | None, frames: int, out: Path,
+            threads: int = 0) -> dict:
+    cfg = replace(base, renderer=renderer, cycles=opts)
     inputs = resolve_inputs(cfg)
-    job = NewFrameJob(cfg, inputs.frames, inputs.objects, inputs.backgrounds, inputs.grasps, inputs.grasp_root)
+    job = NewFrameJob(cfg, out, inputs, cycles_threads=threads)
     job.setup()
     me = os.getpid()
     Path(f"/proc/{me}/clear_refs").write_text("5")  # reset this process's peak RSS: each row measures its own
@@ -76,7 +79,7 @@ def run_row(base: NewDataConfig, renderer: str, opts: CyclesOptions | None, fram
     return row
 
 
-def sheet(base: NewDataConfig, path: Path, frames: int, opts: CyclesOptions) -> None:
+def sheet(base: RenderConfig, path: Path, frames: int, opts: CyclesOptions, threads: int = 0) -> None:
     """Rows of (raster | Cycles) for the same frames (`frames` of the glass cup, then of the box), and CHOC's own
     frame 000251 (tests/data) beside them."""
     import cv2
@@ -87,16 +90,16 @@ def sheet(base: NewDataConfig, path: Path, frames: int, opts: CyclesOptions) -> 
     tiles: dict[str, list] = {}
     with tempfile.TemporaryDirectory(prefix="chocaff-sheet-") as tmp:
         for renderer, o in (("raster", None), ("cycles", opts)):
-            cfg = replace(base, out=Path(tmp) / renderer, renderer=renderer, cycles=o, randomise=False)
+            cfg = replace(base, renderer=renderer, cycles=o, randomise=False)
             inputs = resolve_inputs(cfg)
-            job = NewFrameJob(cfg, inputs.frames, inputs.objects, inputs.backgrounds, inputs.grasps,
-                              inputs.grasp_root)
+            out = Path(tmp) / renderer
+            job = NewFrameJob(cfg, out, inputs, cycles_threads=threads)
             job.setup()
             try:
                 picked = [f for oid in (29, 0) for f in [g for g in inputs.frames if g.object_id == oid][:frames]]
                 for spec in picked:  # glass first: what the raster path cannot draw
                     rec = job.process(spec.index).record
-                    tiles.setdefault(spec.index, []).append(read_image(cfg.out / rec.files["rgb"], mode="rgb"))
+                    tiles.setdefault(spec.index, []).append(read_image(out / rec.files["rgb"], mode="rgb"))
             finally:
                 job.teardown()
     h, w = base.intrinsics.height, base.intrinsics.width
@@ -120,21 +123,19 @@ def main() -> None:
     args = ap.parse_args()
 
     k = CHOC_INTRINSICS.with_size(*args.size)
-    base = NewDataConfig(intrinsics=k, object_ids=(0, 29), frames_per_pair=1, table_top_fraction=0.25, workers=1,
-                         progress=False, contact_sheet=False, resume=False)
+    base = RenderConfig(intrinsics=k, object_ids=(0, 29), frames_per_pair=1, table_top_fraction=0.25)
     if args.sheet:
-        sheet(base, args.sheet, args.frames, CyclesOptions(samples=max(args.samples), denoise=True,
-                                                            device=args.device, threads=args.threads))
+        sheet(base, args.sheet, args.frames, CyclesOptions(samples=max(args.samples), denoise=True, device=args.device),
+              args.threads)
         return
     print(f"machine: {os.cpu_count()} cores; load average before: {os.getloadavg()}; {args.size[0]}x{args.size[1]}; "
           f"device {args.device}", flush=True)
     rows = []
     with tempfile.TemporaryDirectory(prefix="chocaff-bench-cycles-") as tmp:
-        plan = [("raster", None)] + [("cycles", CyclesOptions(samples=s, denoise=d, device=args.device,
-                                                              threads=args.threads))
+        plan = [("raster", None)] + [("cycles", CyclesOptions(samples=s, denoise=d, device=args.device))
                                      for s in args.samples for d in (False, True)]
         for n, (renderer, opts) in enumerate(plan):
-            row = run_row(base, renderer, opts, args.frames, Path(tmp) / f"row{n}")
+            row = run_row(base, renderer, opts, args.frames, Path(tmp) / f"row{n}", args.threads)
             rows.append(row)
             print(json.dumps(row), flush=True)
     ref = rows[0]["s_per_frame"]

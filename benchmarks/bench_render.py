@@ -275,7 +275,8 @@ def bench_label(work: Path, root: Path, labels: Path, n: int, workers: int, gl: 
 
 def bench_new(work: Path, labels: Path, n: int, workers: int, gl: str) -> tuple[Row, Row] | None:
     try:
-        from chocaff.render.new import NewDataConfig, run_new
+        from chocaff.render.config import RenderConfig, RunOptions
+        from chocaff.render.new import run_new
     except ImportError:  # not built yet
         return None
     import chocaff.runner.driver as runner
@@ -283,9 +284,8 @@ def bench_new(work: Path, labels: Path, n: int, workers: int, gl: str) -> tuple[
 
     def job_run(frames: int):
         out = _fresh(work / f"out-new-{workers}-{frames}")
-        cfg = NewDataConfig(out=out, objects=labels, frames_per_pair=max(2, frames // 200 + 1), workers=workers,
-                            gl=gl, limit=frames, progress=False, contact_sheet=False)
-        return lambda: run_new(cfg)
+        cfg = RenderConfig(objects=labels, frames_per_pair=max(2, frames // 200 + 1), gl=gl, limit=frames)
+        return lambda: run_new(cfg, RunOptions(out=out, workers=workers, progress=False, contact_sheet=False))
 
     photos = sorted(backgrounds_dir().glob("*.png"))
 
@@ -308,12 +308,13 @@ def flatness(work: Path, root: Path, labels: Path, n_inputs: int, n1: int, n2: i
         job = ChocFrameJob(build_config(root, labels, _fresh(work / "out-flat-label"), platform=gl))
         names = [f"{i:06d}" for i in range(1, n_inputs + 1)]
     else:
-        from chocaff.render.new import NewDataConfig, NewFrameJob, resolve_inputs
+        from chocaff.render.config import RenderConfig
+        from chocaff.render.inputs import resolve_inputs
+        from chocaff.render.job import NewFrameJob
 
-        cfg = NewDataConfig(out=_fresh(work / "out-flat-new"), objects=labels, frames_per_pair=max(2, n_inputs // 200 + 1),
-                            gl=gl, limit=n_inputs, progress=False, contact_sheet=False)
+        cfg = RenderConfig(objects=labels, frames_per_pair=max(2, n_inputs // 200 + 1), gl=gl, limit=n_inputs)
         inp = resolve_inputs(cfg)
-        job = NewFrameJob(cfg, inp.frames, inp.objects, inp.backgrounds, inp.grasps, inp.grasp_root)
+        job = NewFrameJob(cfg, _fresh(work / "out-flat-new"), inp)
         names = [f.index for f in inp.frames]
     job.setup()
     marks = {}
