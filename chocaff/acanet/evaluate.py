@@ -151,7 +151,8 @@ def evaluate_run(run: "str | Path", data: "str | Path", splits: "list[str]", out
         echo(f"{split}: {res['frames']} frames, IoU " + ", ".join(f"{k} {_fmt(c[k]['iou'])}" for k in CLASS_NAMES)
              + f", mean {_fmt(res['mean']['iou'])}")
     doc = {"run": str(run), "data": str(data), "checkpoint": str(lm.checkpoint), "epoch": lm.epoch,
-           "model": lm.config.model, "size": lm.config.size, "crop": lm.config.crop, "splits": results}
+           "model": lm.config.model, "encoder": lm.config.encoder,
+           "encoder_sha256": lm.config.encoder_sha256, "size": lm.config.size, "crop": lm.config.crop, "splits": results}
     atomic.write_json(out / "metrics.json", doc)
-    atomic.write_text(out / "metrics.md", markdown_table(results, model=lm.config.model))
+    atomic.write_text(out / "metrics.md", markdown_table(results, model=f"{lm.config.model} on {lm.config.encoder}"))
     return doc

@@ -1,10 +1,13 @@
 """ACANet and the RN18-U baseline (ACANET.md), written from the specification.
 
-Both share a torchvision ResNet-18 encoder cut into five stages (l0..l4). ACANet
+Both sit on an encoder cut into five stages (l0..l4, `chocaff.acanet.encoders`): the thesis's
+torchvision ResNet-18, or timm's EfficientNet-Lite0 with ImageNet weights from its wheel. ACANet
 decodes three branches from the same encoder features: object and arm branches
 predict the visible object and the hand+forearm; the affordance branch re-weights
 its 1/4-resolution features by those two masks before finishing, which is what
 lets it reason about hand occlusion. RN18-U is the plain single-branch UNet.
+The decoder widths are the thesis's whatever the encoder; only the skip inputs follow
+the encoder's stage channels (ResNet-18: 64, 64, 128, 256, 512, giving ACANET.md's 768, 384, 192, 128).
 
 Every forward returns a dict of full-resolution logits: "affordance" (N,4,H,W)
 and, for ACANet, "object" and "arm" (N,1,H,W). H and W must be multiples of 32
@@ -13,14 +16,13 @@ and, for ACANet, "object" and "arm" (N,1,H,W). H and W must be multiples of 32
 
 from __future__ import annotations
 
-import warnings
-from pathlib import Path
-
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from chocaff.acanet.encoders import ENCODER_NAMES, ResNet18Encoder, build_encoder, imagenet_weights_file  # noqa: F401 (re-exported)
 from chocaff.core.classes import NUM_CLASSES
+
 
 MODEL_NAMES: tuple[str, ...] = ("acanet", "rn18u")
 STRIDE = 32
@@ -35,62 +37,13 @@ def _up(x: torch.Tensor) -> torch.Tensor:
     return F.interpolate(x, scale_factor=2, mode="nearest")
 
 
-def imagenet_weights_file() -> Path:
-    """Where torchvision caches the ResNet-18 ImageNet weights (honours TORCH_HOME)."""
-    from torchvision.models import ResNet18_Weights
-
-    url = ResNet18_Weights.IMAGENET1K_V1.url
-    return Path(torch.hub.get_dir()) / "checkpoints" / url.rsplit("/", 1)[-1]
-
-
-class Encoder(nn.Module):
-    """ResNet-18 without avgpool/fc, returning the five stage outputs (1/2 .. 1/32)."""
-
-    def __init__(self, pretrained: bool = False) -> None:
-        super().__init__()
-        from torchvision.models import resnet18
-
-        net = resnet18(weights=None)
-        self.pretrained_loaded = False
-        if pretrained:
-            path = imagenet_weights_file()
-            if path.is_file():
-                try:
-                    net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
-                except Exception as exc:  # a truncated download, a foreign file
-                    from chocaff.core.errors import ChocaffError
-
-                    raise ChocaffError(f"cannot load ResNet-18 ImageNet weights ({exc.__class__.__name__})", path) from None
-                self.pretrained_loaded = True
-            else:
-                # Never download: training must work offline and tests must not touch the network.
-                warnings.warn(
-                    f"ImageNet weights for ResNet-18 not found in the torch cache ({path}); "
-                    "the encoder starts from random initialisation",
-                    stacklevel=2,
-                )
-        self.l0 = nn.Sequential(net.conv1, net.bn1, net.relu)
-        self.l1 = nn.Sequential(net.maxpool, net.layer1)
-        self.l2 = net.layer2
-        self.l3 = net.layer3
-        self.l4 = net.layer4
-
-    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
-        l0 = self.l0(x)
-        l1 = self.l1(l0)
-        l2 = self.l2(l1)
-        l3 = self.l3(l2)
-        l4 = self.l4(l3)
-        return l0, l1, l2, l3, l4
-
-
 class QuarterDecoder(nn.Module):
-    """From [up(l4), l3] (768 ch, 1/16) to 128 channels at 1/4: the start of every branch."""
+    """From [up(l4), l3] (768 ch with ResNet-18, 1/16) to 128 channels at 1/4: the start of every branch."""
 
-    def __init__(self) -> None:
+    def __init__(self, ch: "tuple[int, ...]" = ResNet18Encoder.channels) -> None:
         super().__init__()
-        self.a = nn.Sequential(cbr(768, 256), cbr(256, 256))
-        self.b = nn.Sequential(cbr(384, 128), cbr(128, 128))
+        self.a = nn.Sequential(cbr(ch[4] + ch[3], 256), cbr(256, 256))
+        self.b = nn.Sequential(cbr(256 + ch[2], 128), cbr(128, 128))
 
     def forward(self, x: torch.Tensor, l2: torch.Tensor) -> torch.Tensor:
         x = _up(self.a(x))
@@ -100,10 +53,10 @@ class QuarterDecoder(nn.Module):
 class UNetTail(nn.Module):
     """1/4 -> full resolution with the l1 and l0 skips, ending in a 3x3 conv to `out` logits."""
 
-    def __init__(self, out: int) -> None:
+    def __init__(self, out: int, ch: "tuple[int, ...]" = ResNet18Encoder.channels) -> None:
         super().__init__()
-        self.a = nn.Sequential(cbr(192, 64), cbr(64, 64))
-        self.b = nn.Sequential(cbr(128, 32), cbr(32, 32))
+        self.a = nn.Sequential(cbr(128 + ch[1], 64), cbr(64, 64))
+        self.b = nn.Sequential(cbr(64 + ch[0], 32), cbr(32, 32))
         self.c = nn.Sequential(cbr(32, 16), cbr(16, 16))
         self.head = nn.Conv2d(16, out, 3, padding=1)
 
@@ -116,9 +69,9 @@ class UNetTail(nn.Module):
 class AffordanceTail(nn.Module):
     """ACANet's affordance tail: l1 skip only (no l0 skip), 4 logits at full resolution."""
 
-    def __init__(self, out: int = NUM_CLASSES) -> None:
+    def __init__(self, out: int = NUM_CLASSES, ch: "tuple[int, ...]" = ResNet18Encoder.channels) -> None:
         super().__init__()
-        self.a = nn.Sequential(cbr(192, 128), cbr(128, 64), cbr(64, 64))
+        self.a = nn.Sequential(cbr(128 + ch[1], 128), cbr(128, 64), cbr(64, 64))
         self.b = nn.Sequential(cbr(64, 32), cbr(32, 32))
         self.c = nn.Sequential(cbr(32, 16), cbr(16, 16))
         self.head = nn.Conv2d(16, out, 3, padding=1)
@@ -155,14 +108,15 @@ def _init_decoder(modules: "list[nn.Module]", heads: "list[nn.Conv2d]") -> None:
 class ACANet(nn.Module):
     """Affordance segmentation with auxiliary object and arm branches fused at 1/4 resolution."""
 
-    def __init__(self, pretrained: bool = False, num_classes: int = NUM_CLASSES) -> None:
+    def __init__(self, pretrained: bool = False, num_classes: int = NUM_CLASSES, encoder: str = "resnet18") -> None:
         super().__init__()
-        self.encoder = Encoder(pretrained)
-        self.aff_start, self.obj_start, self.arm_start = QuarterDecoder(), QuarterDecoder(), QuarterDecoder()
-        self.obj_tail, self.arm_tail = UNetTail(1), UNetTail(1)
+        self.encoder = build_encoder(encoder, pretrained)
+        ch = self.encoder.channels
+        self.aff_start, self.obj_start, self.arm_start = QuarterDecoder(ch), QuarterDecoder(ch), QuarterDecoder(ch)
+        self.obj_tail, self.arm_tail = UNetTail(1, ch), UNetTail(1, ch)
         self.p1 = nn.Conv2d(128, 128, 1)  # weights the affordance features by the arm mask
         self.p2 = nn.Conv2d(128, 128, 1)  # ... and by the object mask
-        self.aff_tail = AffordanceTail(num_classes)
+        self.aff_tail = AffordanceTail(num_classes, ch)
         decoder = [self.aff_start, self.obj_start, self.arm_start, self.obj_tail, self.arm_tail,
                    self.p1, self.p2, self.aff_tail]
         _init_decoder(decoder, [self.obj_tail.head, self.arm_tail.head, self.aff_tail.head])
@@ -184,11 +138,11 @@ class ACANet(nn.Module):
 class RN18U(nn.Module):
     """The single-branch baseline: the same encoder and one UNet decoder for the 4 classes."""
 
-    def __init__(self, pretrained: bool = False, num_classes: int = NUM_CLASSES) -> None:
+    def __init__(self, pretrained: bool = False, num_classes: int = NUM_CLASSES, encoder: str = "resnet18") -> None:
         super().__init__()
-        self.encoder = Encoder(pretrained)
-        self.start = QuarterDecoder()
-        self.tail = UNetTail(num_classes)
+        self.encoder = build_encoder(encoder, pretrained)
+        self.start = QuarterDecoder(self.encoder.channels)
+        self.tail = UNetTail(num_classes, self.encoder.channels)
         _init_decoder([self.start, self.tail], [self.tail.head])
 
     def forward(self, x: torch.Tensor) -> dict[str, torch.Tensor]:
@@ -198,11 +152,11 @@ class RN18U(nn.Module):
         return {"affordance": self.tail(f, l1, l0)}
 
 
-def build_model(name: str, *, pretrained: bool = False) -> nn.Module:
+def build_model(name: str, *, pretrained: bool = False, encoder: str = "resnet18") -> nn.Module:
     if name == "acanet":
-        return ACANet(pretrained)
+        return ACANet(pretrained, encoder=encoder)
     if name == "rn18u":
-        return RN18U(pretrained)
+        return RN18U(pretrained, encoder=encoder)
     raise ValueError(f"unknown model {name!r} (expected one of {', '.join(MODEL_NAMES)})")
 
 

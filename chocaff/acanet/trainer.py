@@ -31,12 +31,13 @@ from chocaff.core import atomic
 from chocaff.acanet.data import THESIS_CROP, AffordanceDataset
 from chocaff.acanet.loss import LossWeights, acanet_loss
 from chocaff.acanet.metrics import ConfusionMatrix
-from chocaff.acanet.models import MODEL_NAMES, STRIDE, build_model, count_parameters
+from chocaff.acanet.models import ENCODER_NAMES, MODEL_NAMES, STRIDE, build_model, count_parameters
 from chocaff.core.classes import CLASS_NAMES
 from chocaff.core.errors import ChocaffError
 from chocaff.core.paths import check_output_dir, make_output_dir
 
 CHECKPOINT_VERSION = 1
+ENCODER_STAGES = 5  # l0..l4
 #: Options that may change when a run is resumed; everything else comes from the checkpoint.
 RUNTIME_FIELDS = ("epochs", "max_steps", "workers", "device", "threads", "progress")
 
@@ -46,6 +47,7 @@ class TrainConfig:
     data: str
     out: str
     model: str = "acanet"
+    encoder: str = "resnet18"  # one of ENCODER_NAMES
     size: int = 480
     crop: int = THESIS_CROP
     epochs: int = 100
@@ -60,6 +62,8 @@ class TrainConfig:
     w_object: float = 1.0
     w_arm: float = 1.0
     pretrained: bool = False
+    freeze_encoder: int = 0  # first encoder stages (of 5) kept at their ImageNet weights
+    encoder_sha256: str = ""  # sha256 of the ImageNet weights file the encoder started from ("" = random); set by train()
     seed: int = 0
     device: str = "auto"
     workers: int = 2
@@ -67,9 +71,18 @@ class TrainConfig:
     max_steps: int = 0  # 0 = no limit; else stop after this many optimiser steps in total
     progress: bool = True
 
+    def check_names(self, source: "str | Path | None" = None) -> None:
+        """The model and encoder are ones chocaff builds (before anything is built from a config)."""
+        for name, known in (("model", MODEL_NAMES), ("encoder", ENCODER_NAMES)):
+            if getattr(self, name) not in known:
+                raise ChocaffError(f"unknown {name} {getattr(self, name)!r} (expected {', '.join(known)})", source)
+
     def validate(self) -> None:
-        if self.model not in MODEL_NAMES:
-            raise ChocaffError(f"unknown model {self.model!r} (expected {', '.join(MODEL_NAMES)})")
+        self.check_names()
+        if not 0 <= self.freeze_encoder <= ENCODER_STAGES:
+            raise ChocaffError(f"--freeze-encoder must be 0 to {ENCODER_STAGES} (encoder stages), got {self.freeze_encoder}")
+        if self.freeze_encoder and not self.pretrained:
+            raise ChocaffError("--freeze-encoder keeps ImageNet weights: it needs --pretrained")
         if self.size < STRIDE or self.size % STRIDE:
             raise ChocaffError(f"--size must be a positive multiple of {STRIDE}, got {self.size}")
         if self.crop < 1:
@@ -88,9 +101,22 @@ class TrainConfig:
         return dataclasses.asdict(self)
 
     @classmethod
-    def from_json(cls, d: dict[str, Any]) -> "TrainConfig":
-        known = {f.name for f in dataclasses.fields(cls)}
-        return cls(**{k: v for k, v in d.items() if k in known})
+    def from_json(cls, d: dict[str, Any], source: "str | Path | None" = None) -> "TrainConfig":
+        """The config of a checkpoint or config.json; a field of the wrong type is one line naming `source`
+        (a run folder is untrusted input: `predict` is for run folders passed around)."""
+        out = {}
+        for f in dataclasses.fields(cls):
+            if f.name not in d:
+                continue
+            v, want = d[f.name], {"str": str, "int": int, "float": float, "bool": bool}[str(f.type)]
+            ok = isinstance(v, bool) if want is bool else (
+                isinstance(v, (int, float)) and not isinstance(v, bool) if want is float else
+                isinstance(v, want) and not isinstance(v, bool))
+            if not ok:
+                raise ChocaffError(f"config field {f.name!r} is {type(v).__name__} {str(v)[:40]!r}, "
+                                   f"expected {want.__name__}", source)
+            out[f.name] = float(v) if want is float else v
+        return cls(**out)
 
 
 @dataclass(frozen=True)
@@ -192,6 +218,15 @@ def read_checkpoint(path: "str | Path", map_location: "str | torch.device" = "cp
     return ck
 
 
+def load_weights(model: torch.nn.Module, state_dict: Any, cfg: TrainConfig, path: Path) -> None:
+    """A checkpoint's weights into the model its config names; weights of another model or encoder are one line."""
+    try:
+        model.load_state_dict(state_dict)
+    except (RuntimeError, TypeError, AttributeError):
+        raise ChocaffError(f"the weights do not fit the model the config names ({cfg.model} on {cfg.encoder})",
+                           path) from None
+
+
 class _Progress:
     """A rich progress bar with the running loss and images per second (no-op when disabled)."""
 
@@ -240,7 +275,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, echo: Callable[[str], None]
         if not last.is_file():
             raise ChocaffError("nothing to resume: no last.pt in the run folder", out)
         start = read_checkpoint(last)
-        saved = TrainConfig.from_json(start["config"])
+        saved = TrainConfig.from_json(start["config"], source=last)
         cfg = dataclasses.replace(saved, **{k: getattr(cfg, k) for k in RUNTIME_FIELDS}, data=cfg.data, out=cfg.out)
     elif (out / "last.pt").exists():
         raise ChocaffError("run folder already holds a run (last.pt); use --resume or another --out", out)
@@ -257,18 +292,32 @@ def train(cfg: TrainConfig, *, resume: bool = False, echo: Callable[[str], None]
         raise ChocaffError("the validation split is empty (needed for lr schedule, early stopping, best.pt)",
                            Path(cfg.data) / "validation")
 
-    model = build_model(cfg.model, pretrained=cfg.pretrained and start is None).to(device)
-    opt = torch.optim.SGD(model.parameters(), lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
+    model = build_model(cfg.model, pretrained=cfg.pretrained and start is None, encoder=cfg.encoder)
+    if start is None:
+        if cfg.freeze_encoder and not model.encoder.pretrained_loaded:
+            raise ChocaffError(f"--freeze-encoder {cfg.freeze_encoder} would freeze random weights: "
+                               f"no ImageNet weights for {cfg.encoder}")
+        cfg = dataclasses.replace(cfg, encoder_sha256=model.encoder.weights_sha256)
+    model.encoder.freeze(cfg.freeze_encoder)
+    model = model.to(device)
+    trainable = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.SGD(trainable, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
     state = {"epoch": 0, "step": 0, "best_miou": -math.inf, "best_epoch": -1, "bad_lr": 0, "bad_stop": 0,
              "lr": cfg.lr, "log": []}
     if start is not None:
-        model.load_state_dict(start["model"])
-        opt.load_state_dict(start["optimizer"])
+        load_weights(model, start["model"], cfg, out / "last.pt")
+        try:
+            opt.load_state_dict(start["optimizer"])
+        except (KeyError, ValueError, TypeError):
+            raise ChocaffError("optimizer state does not fit the model", out / "last.pt") from None
         state = start["state"]
     weights = LossWeights(cfg.w_dice, cfg.w_object, cfg.w_arm)
     make_output_dir(out, "--out")
     atomic.write_json(out / "config.json", {**cfg.to_json(), "parameters": count_parameters(model)})
-    echo(f"{cfg.model}: {count_parameters(model) / 1e6:.2f} M parameters on {device}; "
+    origin = ("ImageNet weights sha256 " + cfg.encoder_sha256[:12]) if cfg.encoder_sha256 else "random weights"
+    frozen = f", first {cfg.freeze_encoder} stages frozen" if cfg.freeze_encoder else ""
+    echo(f"{cfg.model} on {cfg.encoder} ({origin}{frozen}): {count_parameters(model) / 1e6:.2f} M parameters "
+         f"({sum(p.numel() for p in trainable) / 1e6:.2f} M trained) on {device}; "
          f"{len(train_ds)} training / {len(val_ds)} validation frames at {cfg.size}px")
 
     stopped = "epochs"

@@ -1,8 +1,9 @@
-"""`chocaff train`: train ACANet (or the RN18-U baseline) on a chocaff dataset."""
+"""`chocaff train`: train ACANet (or the RN18-U baseline) on a chocaff dataset, on a ResNet-18 or EfficientNet-Lite0 encoder."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Optional
 
 import typer
 
@@ -19,8 +20,18 @@ def register(app: typer.Typer) -> None:
         lr: float = typer.Option(0.001, "--lr", help="Initial SGD learning rate (halved on validation-mIoU plateaus)."),
         workers: int = typer.Option(2, "--workers", help="DataLoader worker processes (0: load in the main process)."),
         threads: int = typer.Option(0, "--threads", help="Torch CPU threads (0: $OMP_NUM_THREADS if set, else min(cores, 8))."),
-        model: str = typer.Option("acanet", "--model", help="acanet | rn18u"),
-        pretrained: bool = typer.Option(False, "--pretrained", help="ImageNet encoder weights if in the local torch cache."),
+        model: str = typer.Option("acanet", "--model", help="acanet | rn18u (the single-branch baseline)"),
+        encoder: str = typer.Option("resnet18", "--encoder",
+                                    help="resnet18 (the thesis) | efficientnet-lite0 (ImageNet weights from its wheel; "
+                                         "the CPU recipe)."),
+        pretrained: Optional[bool] = typer.Option(
+            None, "--pretrained/--no-pretrained", show_default=False,
+            help="Start the encoder from ImageNet weights (default: on for efficientnet-lite0, from the installed "
+                 "wheel, sha256-checked; off for resnet18, whose weights come only from the local torch cache). "
+                 "Nothing is downloaded."),
+        freeze_encoder: int = typer.Option(0, "--freeze-encoder",
+                                           help="Keep the first N of the encoder's 5 stages at their ImageNet weights "
+                                                "(0: train all)."),
         resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from last.pt."),
         seed: int = typer.Option(0, "--seed"),
         device: str = typer.Option("auto", "--device", help="auto | cpu | cuda"),
@@ -42,8 +53,11 @@ def register(app: typer.Typer) -> None:
 
         from chocaff.acanet.trainer import TrainConfig, train as run_training
 
-        cfg = TrainConfig(data=str(dataset), out=str(out), model=model, size=size, crop=crop, epochs=epochs,
-                          batch_size=batch_size, lr=lr, workers=workers, threads=threads, pretrained=pretrained,
+        if pretrained is None:
+            pretrained = encoder == "efficientnet-lite0"
+        cfg = TrainConfig(data=str(dataset), out=str(out), model=model, encoder=encoder, size=size, crop=crop,
+                          epochs=epochs, batch_size=batch_size, lr=lr, workers=workers, threads=threads,
+                          pretrained=pretrained, freeze_encoder=freeze_encoder,
                           seed=seed, device=device, max_steps=max_steps, w_object=w_object, w_arm=w_arm,
                           lr_patience=lr_patience, early_stop=early_stop, progress=progress)
         with warnings.catch_warnings():
