@@ -30,6 +30,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -38,7 +39,7 @@ FRAME = ROOT / "tests" / "data" / "choc-sample" / "mixed-reality"
 INDEX = ("b_000001_001000", "000251")
 WINDOW = 240
 #: The README's CPU recipe (section 5), shared by every model here.
-RECIPE = ["--size", "160", "--crop", "240", "--lr", "0.01", "--max-steps", "2500", "--workers", "1", "--seed", "0"]
+RECIPE = ["--size", "160", "--crop", "240", "--lr", "0.01", "--max-steps", "1000", "--workers", "1", "--seed", "0"]
 RECIPE_FREEZE = 3  # efficientnet-lite0: first encoder stages kept at their ImageNet weights
 DEFAULT_MODELS = ["resnet18:scratch", "efficientnet-lite0"]
 
@@ -94,18 +95,35 @@ def chocaff_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "chocaff", *args]
 
 
-def train(data: Path, run: Path, spec: str) -> dict:
-    """Train one model with the recipe (unless `run` already finished); its speed, as log.jsonl records it."""
+def train(data: Path, run: Path, spec: str, threads: int) -> "Callable[[], dict]":
+    """Start training one model with the recipe (unless `run` already finished); returns a wait() giving its
+    command, wall time, load seen and speed (as log.jsonl records it)."""
     cmd = chocaff_cmd("train", str(data), "--out", str(run), *RECIPE, *train_args(spec), "--no-progress")
+    if threads:
+        cmd += ["--threads", str(threads)]
     info: dict = {"command": " ".join(["chocaff", *cmd[3:]])}
-    if not (run / "last.pt").is_file():
-        print("$ " + info["command"], flush=True)
-        t0 = time.perf_counter()
-        with LoadSampler() as load:
-            subprocess.run(cmd, check=True)
-        info.update(wall_seconds=round(time.perf_counter() - t0, 1), load_average=load.summary())
-    else:
+    if (run / "last.pt").is_file():
         print(f"{run}: finished run found, scoring it (delete the folder to retrain)", flush=True)
+        return lambda: _speed(run, info)
+    print("$ " + info["command"], flush=True)
+    run.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    load = LoadSampler().__enter__()
+    with (run.parent / f"{run.name}.log").open("w") as out:
+        proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
+
+    def wait() -> dict:
+        rc = proc.wait()
+        load.__exit__()
+        if rc:
+            raise SystemExit(f"training {spec} failed (exit {rc}); see {run.parent / f'{run.name}.log'}")
+        info.update(wall_seconds=round(time.perf_counter() - t0, 1), load_average=load.summary())
+        return _speed(run, info)
+
+    return wait
+
+
+def _speed(run: Path, info: dict) -> dict:
     log = [json.loads(s) for s in (run / "log.jsonl").read_text().splitlines() if s.strip()]
     cfg = json.loads((run / "config.json").read_text())
     images = log[-1]["steps"] * cfg["batch_size"]
@@ -161,6 +179,10 @@ def main() -> None:
                     "(`chocaff render --out DATA`) unless it already holds one")
     ap.add_argument("--models", nargs="+", default=DEFAULT_MODELS, help="model specs ENCODER[:scratch][:freeze=N] "
                     f"(default: {' '.join(DEFAULT_MODELS)})")
+    ap.add_argument("--threads", type=int, default=0, help="torch threads per training (0: chocaff's default); "
+                    "on a machine others share, 1 thread each is far faster than oversubscribed pools")
+    ap.add_argument("--jobs", type=int, default=1, help="trainings at once (e.g. 2 with --threads 1 on 2 cores: "
+                    "both models see the same load)")
     ap.add_argument("--work", type=Path, default=Path("runs/transfer"), help="run folders go here, one per model")
     ap.add_argument("--score", nargs="+", type=Path, default=None, metavar="RUN",
                     help="only score these finished run folders (no training)")
@@ -178,9 +200,14 @@ def main() -> None:
         if args.render and not (args.data / "dataset.json").is_file():
             print(f"$ chocaff render --out {args.data}", flush=True)
             subprocess.run(chocaff_cmd("render", "--out", str(args.data)), check=True)
+        waits: list = []  # one wait() per model, in order; at most --jobs trainings run at once
         for spec in args.models:
+            if len(waits) >= args.jobs:
+                oldest = waits[-args.jobs]
+                oldest[2] = oldest[2]()
             run = args.work / spec.replace(":", "_").replace("=", "")
-            runs.append((spec, run, train(args.data, run, spec)))
+            waits.append([spec, run, train(args.data, run, spec, args.threads)])
+        runs = [(spec, run, w if isinstance(w, dict) else w()) for spec, run, w in waits]
 
     crop, truth_obj, truth_arm, win = real_frame()
     truth = np.where(truth_arm, 3, np.where(truth_obj, 1, 0)).astype(np.uint8)

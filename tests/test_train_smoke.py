@@ -173,3 +173,67 @@ def test_threads_follow_the_flag_then_omp_num_threads_then_the_cores() -> None:
     assert thread_count(0, {}) == cores
     assert thread_count(0, {"OMP_NUM_THREADS": "lots"}) == cores
     assert thread_count(0, {"OMP_NUM_THREADS": "0"}) == cores
+
+
+# ---- the EfficientNet-Lite0 encoder (ImageNet weights from its wheel) through the same commands --------------
+
+
+def test_efficientnet_lite0_trains_records_its_weights_and_predicts(trained: tuple[Path, Path], tmp_path: Path) -> None:
+    import hashlib
+
+    from chocaff.acanet.encoders import lite0_weights_file, read_lite0_imagenet
+
+    data, _ = trained
+    run = tmp_path / "lite0"
+    _invoke(["train", str(data), "--out", str(run), "--max-steps", "4", "--encoder", "efficientnet-lite0",
+             "--freeze-encoder", "2", *TRAIN_ARGS])
+    sha = hashlib.sha256(lite0_weights_file().read_bytes()).hexdigest()
+    for cfg in (json.loads((run / "config.json").read_text()),
+                torch.load(run / "best.pt", map_location="cpu", weights_only=True)["config"]):
+        assert (cfg["encoder"], cfg["pretrained"], cfg["freeze_encoder"], cfg["encoder_sha256"]) == \
+            ("efficientnet-lite0", True, 2, sha)
+    # the frozen stem is still ImageNet's after training; a trained stage is not
+    weights = torch.load(run / "last.pt", map_location="cpu", weights_only=True)["model"]
+    imagenet = read_lite0_imagenet()
+    assert torch.equal(weights["encoder.l0.0.weight"], imagenet["conv_stem.weight"])
+    assert not torch.equal(weights["encoder.l4.1.0.conv_pwl.weight"], imagenet["blocks.6.0.conv_pwl.weight"])
+    # resume keeps the encoder and the frozen stages; predict and evaluate read the model from the checkpoint
+    _invoke(["train", str(data), "--out", str(run), "--max-steps", "6", "--resume", *TRAIN_ARGS])
+    assert torch.equal(torch.load(run / "last.pt", map_location="cpu", weights_only=True)["model"]
+                       ["encoder.l0.0.weight"], imagenet["conv_stem.weight"])
+    photo = next((data / "test_instances" / "rgb").glob("*.png"))
+    _invoke(["predict", str(run), str(photo), "-o", str(tmp_path / "pred"), "--device", "cpu"])
+    assert read_image(tmp_path / "pred" / "label" / photo.name, mode="label").shape == (SIDE, SIDE)
+    _invoke(["evaluate", str(run), "--data", str(data), "--split", "test_instances", "-o", str(tmp_path / "ev"),
+             "--device", "cpu", "--no-progress"])
+    doc = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+    assert doc["encoder"] == "efficientnet-lite0" and doc["encoder_sha256"] == sha
+
+
+def test_encoder_options_and_checkpoints_are_checked(trained: tuple[Path, Path], tmp_path: Path, monkeypatch) -> None:
+    from chocaff.acanet.predict import read_model
+    from chocaff.acanet.trainer import write_checkpoint
+    from chocaff.core.errors import ChocaffError
+
+    data, run = trained
+
+    def fails(args: list[str]) -> str:
+        result = CliRunner().invoke(app, args)
+        assert result.exit_code != 0 and isinstance(result.exception, ChocaffError), result.output
+        return str(result.exception)
+
+    assert "unknown encoder 'vgg'" in fails(["train", str(data), "--out", str(tmp_path / "a"), "--encoder", "vgg"])
+    assert "needs --pretrained" in fails(["train", str(data), "--out", str(tmp_path / "b"), "--freeze-encoder", "2"])
+    monkeypatch.setenv("TORCH_HOME", str(tmp_path / "empty-cache"))  # no ResNet-18 ImageNet weights there
+    assert "would freeze random weights" in fails(["train", str(data), "--out", str(tmp_path / "c"), "--pretrained",
+                                                   "--freeze-encoder", "2", *TRAIN_ARGS])
+    # crafted checkpoints: weights of one encoder under another's name, unknown names, wrong field types
+    ck = torch.load(run / "best.pt", map_location="cpu", weights_only=True)
+    for change, words in (({"encoder": "efficientnet-lite0"}, "do not fit the model"),
+                          ({"encoder": "../../x"}, "unknown encoder"),
+                          ({"size": "160; rm -rf"}, "config field 'size' is str")):
+        bad = tmp_path / "bad" / "best.pt"
+        write_checkpoint(bad, {**ck, "config": {**ck["config"], **change}})
+        with pytest.raises(ChocaffError, match=words) as info:
+            read_model(bad.parent, "best", "cpu")
+        assert str(bad) in str(info.value) and "\n" not in str(info.value)

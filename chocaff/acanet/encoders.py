@@ -42,7 +42,7 @@ def imagenet_weights_file() -> Path:
     return Path(torch.hub.get_dir()) / "checkpoints" / url.rsplit("/", 1)[-1]
 
 
-def _load_tensors(path: Path, what: str) -> dict[str, torch.Tensor]:
+def _read_tensors(path: Path, what: str) -> dict[str, torch.Tensor]:
     try:
         sd = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # a truncated download, a foreign file, a pickle with code in it
@@ -110,7 +110,7 @@ class ResNet18Encoder(StagedEncoder):
             path = imagenet_weights_file()
             if path.is_file():
                 try:
-                    net.load_state_dict(_load_tensors(path, "ResNet-18 ImageNet weights"))
+                    net.load_state_dict(_read_tensors(path, "ResNet-18 ImageNet weights"))
                 except RuntimeError:  # tensors of another network
                     raise ChocaffError("not ResNet-18 ImageNet weights (names or shapes differ)", path) from None
                 self.pretrained_loaded = True
@@ -162,7 +162,7 @@ def read_lite0_imagenet(path: "Path | None" = None) -> dict[str, torch.Tensor]:
     if digest != LITE0_SHA256:
         raise ChocaffError(f"EfficientNet-Lite0 ImageNet weights altered: sha256 {digest[:12]}..., expected "
                            f"{LITE0_SHA256[:12]}... ({LITE0_DISTRIBUTION} 0.1.0)", path)
-    theirs = _load_tensors(path, "EfficientNet-Lite0 ImageNet weights")
+    theirs = _read_tensors(path, "EfficientNet-Lite0 ImageNet weights")
     ours = _timm_lite0().state_dict()
     if len(theirs) != len(ours):
         raise ChocaffError(f"EfficientNet-Lite0 weights hold {len(theirs)} tensors, timm's efficientnet_lite0 "

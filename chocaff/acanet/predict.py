@@ -17,7 +17,7 @@ import torch
 
 from chocaff.acanet.augment import normalise, resize
 from chocaff.acanet.models import build_model
-from chocaff.acanet.trainer import TrainConfig, load_weights, read_checkpoint, resolve_device
+from chocaff.acanet.trainer import TrainConfig, apply_weights, read_checkpoint, resolve_device
 from chocaff.core.classes import colour_lut
 from chocaff.core.errors import ChocaffError
 from chocaff.core.images import read_image, write_label_png, write_png
@@ -49,7 +49,7 @@ def read_model(run: "str | Path", which: str = "best", device: str = "auto") -> 
     cfg = TrainConfig.from_json(ck["config"], source=path)
     cfg.check_names(path)
     model = build_model(cfg.model, encoder=cfg.encoder)  # the encoder's weights come from the checkpoint
-    load_weights(model, ck["model"], cfg, path)
+    apply_weights(model, ck["model"], cfg, path)
     model.to(dev).eval()
     return LoadedModel(model, cfg, dev, path, int(ck.get("epoch", 0)))
 

@@ -218,7 +218,7 @@ def read_checkpoint(path: "str | Path", map_location: "str | torch.device" = "cp
     return ck
 
 
-def load_weights(model: torch.nn.Module, state_dict: Any, cfg: TrainConfig, path: Path) -> None:
+def apply_weights(model: torch.nn.Module, state_dict: Any, cfg: TrainConfig, path: Path) -> None:
     """A checkpoint's weights into the model its config names; weights of another model or encoder are one line."""
     try:
         model.load_state_dict(state_dict)
@@ -305,7 +305,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, echo: Callable[[str], None]
     state = {"epoch": 0, "step": 0, "best_miou": -math.inf, "best_epoch": -1, "bad_lr": 0, "bad_stop": 0,
              "lr": cfg.lr, "log": []}
     if start is not None:
-        load_weights(model, start["model"], cfg, out / "last.pt")
+        apply_weights(model, start["model"], cfg, out / "last.pt")
         try:
             opt.load_state_dict(start["optimizer"])
         except (KeyError, ValueError, TypeError):
