@@ -22,6 +22,7 @@ import torch
 from torch import nn
 
 from chocaff.core.errors import ChocaffError
+from chocaff.core.images import sha256_file
 
 ENCODER_NAMES: tuple[str, ...] = ("resnet18", "efficientnet-lite0")
 
@@ -50,12 +51,6 @@ def _read_tensors(path: Path, what: str) -> dict[str, torch.Tensor]:
     if not isinstance(sd, dict) or not all(isinstance(v, torch.Tensor) for v in sd.values()):
         raise ChocaffError(f"{what}: not a state dict of tensors", path)
     return sd
-
-
-def _sha256(path: Path) -> str:
-    from chocaff.core.images import sha256_file
-
-    return sha256_file(path)
 
 
 class StagedEncoder(nn.Module):
@@ -114,7 +109,7 @@ class ResNet18Encoder(StagedEncoder):
                 except RuntimeError:  # tensors of another network
                     raise ChocaffError("not ResNet-18 ImageNet weights (names or shapes differ)", path) from None
                 self.pretrained_loaded = True
-                self.weights_sha256 = _sha256(path)
+                self.weights_sha256 = sha256_file(path)
             else:
                 # Never download: training must work offline and tests must not touch the network.
                 warnings.warn(
@@ -158,7 +153,7 @@ def read_lite0_imagenet(path: "Path | None" = None) -> dict[str, torch.Tensor]:
     if not path.is_file():
         raise ChocaffError(f"EfficientNet-Lite0 ImageNet weights missing (reinstall {LITE0_DISTRIBUTION}: "
                            "pip install --force-reinstall 'chocaff[train]')", path)
-    digest = _sha256(path)
+    digest = sha256_file(path)
     if digest != LITE0_SHA256:
         raise ChocaffError(f"EfficientNet-Lite0 ImageNet weights altered: sha256 {digest[:12]}..., expected "
                            f"{LITE0_SHA256[:12]}... ({LITE0_DISTRIBUTION} 0.1.0)", path)
