@@ -14,7 +14,7 @@ chocaff rendered.
 Each model trains with the same recipe (RECIPE: same data, crops, augmentation, steps, so the same images
 seen) one after the other with every core, in --work/<model>; a run folder that already holds a finished
 run is scored, not retrained (delete it to retrain). Writes --json (per model: object and arm IoU, precision,
-recall, training images/s, wall time, the load average seen while it trained, the exact command) and
+recall, training images/s, wall and CPU time, the load average seen while it trained, the exact command) and
 --picture (crop | CHOC's mask | each model's prediction). Model specs: ENCODER[:scratch][:freeze=N];
 `efficientnet-lite0` alone is the README recipe (ImageNet weights, RECIPE_FREEZE stages frozen),
 `resnet18:scratch` the thesis network from random weights (0.2's recipe).
@@ -112,12 +112,23 @@ def train(data: Path, run: Path, spec: str, threads: int) -> "Callable[[], dict]
     with (run.parent / f"{run.name}.log").open("w") as out:
         proc = subprocess.Popen(cmd, stdout=out, stderr=subprocess.STDOUT)
 
-    def wait() -> dict:
-        rc = proc.wait()
+    end: dict = {}
+
+    def reap() -> None:  # at the training's own end, whenever wait() is called
+        _, status, usage = os.wait4(proc.pid, 0)  # its CPU time, loader workers included
         load.__exit__()
-        if rc:
-            raise SystemExit(f"training {spec} failed (exit {rc}); see {run.parent / f'{run.name}.log'}")
-        info.update(wall_seconds=round(time.perf_counter() - t0, 1), load_average=load.summary())
+        proc.returncode = end["rc"] = os.waitstatus_to_exitcode(status)
+        end.update(wall_seconds=round(time.perf_counter() - t0, 1), load_average=load.summary(),
+                   cpu_seconds=round(usage.ru_utime + usage.ru_stime, 1))
+
+    reaper = threading.Thread(target=reap, daemon=True)
+    reaper.start()
+
+    def wait() -> dict:
+        reaper.join()
+        if end.pop("rc"):
+            raise SystemExit(f"training {spec} failed (exit {proc.returncode}); see {run.parent / f'{run.name}.log'}")
+        info.update(end)
         return _speed(run, info)
 
     return wait
