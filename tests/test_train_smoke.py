@@ -231,7 +231,7 @@ def test_encoder_options_and_checkpoints_are_checked(trained: tuple[Path, Path],
     ck = torch.load(run / "best.pt", map_location="cpu", weights_only=True)
     for change, words in (({"encoder": "efficientnet-lite0"}, "do not fit the model"),
                           ({"encoder": "../../x"}, "unknown encoder"),
-                          ({"size": "160; rm -rf"}, "config field 'size' is str")):
+                          ({"size": "160; rm -rf"}, "config field 'size': expected an integer")):
         bad = tmp_path / "bad" / "best.pt"
         write_checkpoint(bad, {**ck, "config": {**ck["config"], **change}})
         with pytest.raises(ChocaffError, match=words) as info:
