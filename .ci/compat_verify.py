@@ -47,7 +47,7 @@ def main(work: Path) -> int:
     # -- convert_pose
     objects = read_object_table(root)
     poses = _printed_poses((work / "convert_pose.log").read_text())
-    for idx, r in records.items():
+    for idx in records:
         a = read_annotation(frame_path(root, "annotations", idx))
         h = objects[a.object_id].height
         want = camera_from_object(a, alignment="none", origin_offset=(0, 0, h / 2))
@@ -62,7 +62,7 @@ def main(work: Path) -> int:
     base = sample["inspect"].get("000251", (0, float("nan")))[1]
     tools = _parse_tools((work / "tools.log").read_text())
     medians = []
-    for idx, r in records.items():
+    for idx in records:
         mask = cv2.imread(str(frame_path(root, "mask", idx)))[:, :, 2]
         n_obj = int(((mask > 0) & (mask < 200)).sum())
         n, med = tools["inspect"].get(idx, (None, None))

@@ -28,7 +28,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from bench_content import _run as run_rows  # noqa: E402  (one timed run of new data, same settings)
+from bench_content import _run as run_rows  # one timed run of new data, same settings
 
 
 def _run(out: Path, frames: int, objects: tuple[int, ...], grasps: Path | None, **kw) -> float:

@@ -27,9 +27,9 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from chocaff.core.camera import CHOC_INTRINSICS  # noqa: E402
-from chocaff.render.cycles import CyclesOptions  # noqa: E402
-from chocaff.render.new import NewDataConfig, NewFrameJob, resolve_inputs  # noqa: E402
+from chocaff.core.camera import CHOC_INTRINSICS
+from chocaff.render.cycles import CyclesOptions
+from chocaff.render.new import NewDataConfig, NewFrameJob, resolve_inputs
 
 
 def _hwm_mib(pid: int) -> float:

@@ -80,7 +80,7 @@ def refusal(n_faces: int = 2_000_896) -> float:
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "scan.ply"
         _binary_ply(path, n_faces)
-        import chocaff.mesh.labeller  # noqa: F401 - import time (trimesh, embree) is not the refusal's
+        import chocaff.mesh.labeller  # import time (trimesh, embree) is not the refusal's
         import chocaff.mesh.meshio  # noqa: F401
 
         t0 = time.perf_counter()

@@ -19,10 +19,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-import label_fixtures as fx  # noqa: E402
+import label_fixtures as fx
 
-from chocaff.core.classes import Category  # noqa: E402
-from chocaff.mesh.labeller import label_faces  # noqa: E402
+from chocaff.core.classes import Category
+from chocaff.mesh.labeller import label_faces
 
 
 def third_party() -> list[tuple[str, float, float, float, int]]:

@@ -41,7 +41,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-from bench_render import RssSampler  # noqa: E402
+from bench_render import RssSampler
 
 
 def _run(out: Path, look, frames: int, backgrounds: Path | None = None):
@@ -81,7 +81,7 @@ def statistics(out: Path, backgrounds: dict) -> dict:
         rendered = mask > 0
         if obj.sum() < 50:
             continue
-        lum = lambda x: x.astype(np.float64) @ np.array([0.299, 0.587, 0.114])  # noqa: E731
+        lum = lambda x: x.astype(np.float64) @ np.array([0.299, 0.587, 0.114])
         obj_l.append(float(lum(rgb[obj]).mean()))
         photo_l.append(float(lum(photo.reshape(-1, 3)).mean()))
         s_obj = rgb[obj].astype(np.float64).sum(axis=0)

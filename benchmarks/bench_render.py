@@ -36,7 +36,7 @@ HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE))
 sys.path.insert(0, str(HERE.parent))
 
-import choc_input  # noqa: E402
+import choc_input
 
 
 # --------------------------------------------------------------------------- memory sampling

@@ -11,7 +11,7 @@ from chocaff.dataset.reader import open_dataset
 
 torch = pytest.importorskip("torch")
 
-from chocaff.acanet.data import AffordanceDataset  # noqa: E402
+from chocaff.acanet.data import AffordanceDataset
 
 
 @pytest.fixture()

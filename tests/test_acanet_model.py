@@ -10,8 +10,8 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("torchvision")
 
-from chocaff.acanet.loss import LossWeights, acanet_loss, dice_loss, mask_targets  # noqa: E402
-from chocaff.acanet.models import ACANet, RN18U, build_model, count_parameters, imagenet_weights_file  # noqa: E402
+from chocaff.acanet.loss import LossWeights, acanet_loss, dice_loss, mask_targets
+from chocaff.acanet.models import ACANet, RN18U, build_model, count_parameters, imagenet_weights_file
 
 torch.set_num_threads(2)
 

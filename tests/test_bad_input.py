@@ -20,7 +20,7 @@ import chocaff.core.images as images
 from _dataset_factory import build_dataset, tamper_rows
 from chocaff.core.errors import ChocaffError
 from chocaff.core.images import sha256_file, write_label_png, write_png
-from cli_main import make_read_only, read_only_folder, run_main, tree_state
+from cli_main import make_read_only, read_only_folder, run_main
 from test_limits import _cup_mesh
 from test_safety_paths import _own_container
 from test_upgrade import _old_palette_png

@@ -93,8 +93,8 @@ def test_object_in_two_splits(tmp_path):
     build_dataset(root, DEFAULT_FRAMES + [("000007", "training", 10, "000016.png")])
     errs = errors(root)
     assert any(e.startswith(str(root / "dataset.json")) and "test_instances objects 10" in e and "training" in e for e in errs), errs
-    assert any(e.startswith(str(root / "training" / "manifest.jsonl")) and "training/000007 (object 10, 000016.png) belongs in test_instances" in e
-               for e in errs)
+    assert any(e.startswith(str(root / "training" / "manifest.jsonl"))
+               and "training/000007 (object 10, 000016.png) belongs in test_instances" in e for e in errs)
 
 
 def test_held_out_background_in_training_and_frame_in_two_splits(tmp_path):

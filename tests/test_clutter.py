@@ -16,7 +16,7 @@ import pytest
 import trimesh
 from PIL import Image
 
-from chocaff.choc.poses import camera_from_hand, camera_from_object, read_annotation, world_from_hand, world_from_object, world_to_camera
+from chocaff.choc.poses import read_annotation, world_from_hand, world_from_object, world_to_camera
 from chocaff.core.assets import backgrounds_dir, cad_labels_dir
 from chocaff.core.camera import CHOC_INTRINSICS
 from chocaff.core.classes import MASK_HAND

@@ -26,11 +26,8 @@ from chocaff.core.errors import USER_ERRORS, ChocaffError
 from chocaff.dataset.manifest import (
     HASH_LIST,
     RUN_STATE,
-    FrameRecord,
     read_dataset_card,
-    read_manifest,
     write_dataset_card,
-    write_manifest,
     write_split_manifests,
 )
 from chocaff.runner.driver import run_frames

@@ -13,7 +13,6 @@ import struct
 import zlib
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from _dataset_factory import build_dataset

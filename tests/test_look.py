@@ -74,7 +74,7 @@ def _dilate(mask: np.ndarray, px: int) -> np.ndarray:
 def test_no_shadows_changes_only_shadowed_pixels(base, tmp_path):
     off = _frames(_config(look=replace(PLAIN, shadows=False)), tmp_path)
     plane_shadowed = 0
-    for idx, (frame, views, rgb, rec) in base.items():
+    for idx, (_frame, views, rgb, rec) in base.items():
         f2, v2, rgb2, rec2 = off[idx]
         _same_draws(rec, rec2, but=("plane_shadow", "contact_shadow"))
         assert np.array_equal(views.labels, v2.labels) and np.array_equal(views.depth, v2.depth)
@@ -107,7 +107,7 @@ def test_no_distractors_changes_only_their_pixels_and_shadows(base, tmp_path):
 
 def test_camera_effects_move_no_other_draw(base, tmp_path):
     on = _frames(_config(look=replace(PLAIN, camera=ALWAYS)), tmp_path)
-    for idx, (frame, views, rgb, rec) in base.items():
+    for idx, (_frame, views, rgb, rec) in base.items():
         f2, v2, rgb2, rec2 = on[idx]
         _same_draws(rec, rec2, but=("camera",))
         assert rec["camera"] is None and rec2["camera"]["jpeg_quality"] >= 70

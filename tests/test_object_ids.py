@@ -22,7 +22,6 @@ from chocaff.choc.layout import frame_path
 from chocaff.cli import main
 from chocaff.core.camera import CHOC_INTRINSICS
 from chocaff.core.errors import ChocaffError
-from chocaff.core.images import read_image
 from chocaff.mesh.label_library import OWN_ID_BASE, assign_object_ids, read_label_library
 
 SIZE = (160, 120)

@@ -276,7 +276,7 @@ def synthetic(tmp_path_factory):
         renderer.close()
 
     # the bad frames
-    ann = lambda i: frame_path(root, "annotations", i)  # noqa: E731
+    ann = lambda i: frame_path(root, "annotations", i)
     ann(241).unlink()
     ann(242).write_text('{"background_id": "000016.png", "flip_box": fal')
     data = json.loads(ann(243).read_text())

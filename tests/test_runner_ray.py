@@ -11,10 +11,10 @@ import pytest
 
 ray = pytest.importorskip("ray", reason="needs the [ray] extra")
 
-from chocaff.core.errors import ChocaffError  # noqa: E402
-from chocaff.dataset.manifest import write_manifest  # noqa: E402
-from chocaff.runner.driver import run_frames  # noqa: E402
-from runner_jobs import NoiseJob, names, tree_hashes  # noqa: E402
+from chocaff.core.errors import ChocaffError
+from chocaff.dataset.manifest import write_manifest
+from chocaff.runner.driver import run_frames
+from runner_jobs import NoiseJob, names, tree_hashes
 
 pytestmark = pytest.mark.ray
 

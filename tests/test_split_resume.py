@@ -43,7 +43,7 @@ def test_an_interrupted_resplit_finishes_on_the_next_run(tmp_path, monkeypatch):
         build_dataset(root)
         count = [0]
 
-        def dying(src, dst):
+        def dying(src, dst, count=count, kill_at=kill_at):
             if count[0] == kill_at:
                 raise _Killed(f"killed before rename {kill_at}")
             count[0] += 1

@@ -17,12 +17,12 @@ import pytest
 torch = pytest.importorskip("torch")
 pytest.importorskip("torchvision")
 
-from typer.testing import CliRunner  # noqa: E402
+from typer.testing import CliRunner
 
-from chocaff.cli import app  # noqa: E402
-from chocaff.core.classes import CLASS_NAMES  # noqa: E402
-from chocaff.core.images import read_image, write_label_png, write_png  # noqa: E402
-from chocaff.dataset.manifest import FrameRecord, write_dataset_card, write_split_manifests  # noqa: E402
+from chocaff.cli import app
+from chocaff.core.classes import CLASS_NAMES
+from chocaff.core.images import read_image, write_label_png, write_png
+from chocaff.dataset.manifest import FrameRecord, write_dataset_card, write_split_manifests
 
 SIDE = 64
 SPLITS = {"training": 12, "validation": 2, "test_background": 2, "test_instances": 2}
