@@ -61,7 +61,7 @@ def feather_silhouette(fb: np.ndarray, regions: np.ndarray | None = None,
     roi8 = fb[y0:y1, x0:x1]
     bg = None
     if background is None:
-        near = cv2.GaussianBlur(roi8, (3, 3), 0, borderType=cv2.BORDER_REPLICATE)[ys, xs].astype(np.float32)
+        near: np.ndarray = cv2.GaussianBlur(roi8, (3, 3), 0, borderType=cv2.BORDER_REPLICATE)[ys, xs].astype(np.float32)
         px = roi8[ys, xs].astype(np.float32)
     else:  # colour over bg -> premultiplied, c - (1 - a) * bg (the reference path; speed does not matter)
         bg = np.asarray(background, np.float32)[:3] * 255.0

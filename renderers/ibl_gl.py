@@ -100,13 +100,13 @@ def _set_uniforms(program_id: int, state: IblState) -> None:
     GL.glUniformMatrix3fv(loc("env_from_camera"), 1, GL.GL_TRUE,
                           np.ascontiguousarray(np.asarray(ibl.camera_from_env, np.float32).T))
     GL.glUniform3fv(loc("ibl_gain"), 1, gain)
-    use_spec = ibl.specular and ibl.atlas is not None
-    GL.glUniform1i(loc("ibl_specular"), 1 if use_spec else 0)
-    if use_spec:
+    atlas = ibl.atlas if ibl.specular else None
+    GL.glUniform1i(loc("ibl_specular"), 0 if atlas is None else 1)
+    if atlas is not None:
         if state.unit is None:
             state.unit = int(GL.glGetIntegerv(GL.GL_MAX_TEXTURE_IMAGE_UNITS)) - 1
         GL.glActiveTexture(GL.GL_TEXTURE0 + state.unit)
         GL.glBindTexture(GL.GL_TEXTURE_2D, state.atlas_texture())
         GL.glUniform1i(loc("ibl_atlas"), state.unit)
-        GL.glUniform1i(loc("ibl_bands"), int(ibl.atlas.shape[0] // (ibl.atlas.shape[1] // 2)))
+        GL.glUniform1i(loc("ibl_bands"), int(atlas.shape[0] // (atlas.shape[1] // 2)))
         GL.glActiveTexture(GL.GL_TEXTURE0)

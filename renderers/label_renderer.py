@@ -101,6 +101,13 @@ class RenderResult:
     instance: np.ndarray | None
     nocs: np.ndarray | None = None
 
+    def need(self, output: str) -> np.ndarray:
+        """The output `output` ("labels", "depth", "instance" or "nocs"), which `render` must have been asked for."""
+        value = getattr(self, output)
+        if value is None:
+            raise RendererError(f"render(..., outputs=...) did not ask for {output!r}")
+        return value
+
 
 @dataclass
 class _GpuMesh:
@@ -192,7 +199,7 @@ class LabelRenderer:
             ctx.make_current()
         except RendererError:
             raise
-        except Exception as exc:  # driver errors come in many types
+        except Exception as exc:  # noqa: BLE001 - driver errors come in many types
             raise RendererError(f"cannot create an offscreen {self.platform} OpenGL context ({exc.__class__.__name__}: {exc})") from None
         self._ctx = ctx
         context_opened(self.platform, self)

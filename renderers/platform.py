@@ -36,8 +36,8 @@ def select(name: str = "auto") -> str:
         current = os.environ.get("PYOPENGL_PLATFORM")
         if current in ("egl", "osmesa") and _gl_imported():
             return current
-        name = next((p for p in ("egl", "osmesa") if available(p)), None)
-        if name is None:
+        name = next((p for p in ("egl", "osmesa") if available(p)), "")
+        if not name:
             raise RendererError("no offscreen OpenGL found: install libegl1 (EGL) or libosmesa6 (OSMesa)")
     if _gl_imported() and os.environ.get("PYOPENGL_PLATFORM") != name:
         raise RendererError(
@@ -100,7 +100,7 @@ def close_all() -> None:
     for owner in list(_OWNERS):
         try:
             owner.close()
-        except Exception:  # at exit: a context the driver already lost must not hide the others
+        except Exception:  # noqa: BLE001 - at exit: a context the driver already lost must not hide the others
             pass
     _OWNERS.clear()
 

@@ -54,7 +54,7 @@ def patch_alpha_blending() -> None:
     def blend(src, dst):
         GL.glBlendFuncSeparate(src, dst, GL.GL_ONE, GL.GL_ONE_MINUS_SRC_ALPHA)
 
-    blend._chocaff_over = True  # type: ignore[attr-defined]
+    blend._chocaff_over = True  # type: ignore[attr-defined]  # the marker that stops a second patch (above)
     prr.glBlendFunc = blend
 
 

@@ -62,7 +62,7 @@ class RgbRenderer:
         self.intrinsics = intrinsics
         try:
             self._renderer = pyrender.OffscreenRenderer(intrinsics.width, intrinsics.height)
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - driver errors come in many types
             raise RendererError(f"cannot create an offscreen {self.platform} renderer ({exc.__class__.__name__}: {exc})") from None
         context_opened(self.platform, self)
         single_sample_offscreen(self._renderer._renderer)
@@ -129,9 +129,9 @@ class RgbRenderer:
             return
         self._ibl_state.ibl = None
         self._shadows = False
-        for spec in (lighting.key, lighting.fill):
-            light = pr.DirectionalLight(color=np.asarray(spec.colour), intensity=spec.intensity)
-            self._nodes.append(scene.add(light, pose=_light_pose(np.asarray(spec.direction))))
+        for lamp in (lighting.key, lighting.fill):
+            light = pr.DirectionalLight(color=np.asarray(lamp.colour), intensity=lamp.intensity)
+            self._nodes.append(scene.add(light, pose=_light_pose(np.asarray(lamp.direction))))
         scene.ambient_light = np.asarray(lighting.key.colour) * lighting.ambient
 
     def _draw(self, bg: Sequence[float], regions: np.ndarray | None = None) -> np.ndarray:
@@ -149,7 +149,7 @@ class RgbRenderer:
         return np.ascontiguousarray(self._draw(colour)[:, :, :3])
 
     def render(self, items: Sequence[RgbItem], lighting: "Lighting | Ibl", regions: np.ndarray | None = None,
-               shadow_focus: "tuple[Sequence[float], float] | None" = None) -> np.ndarray:
+               shadow_focus: "tuple[np.ndarray | Sequence[float], float] | None" = None) -> np.ndarray:
         """(H, W, 4) uint8 straight-alpha RGBA of the items under `lighting` (flat lights, or an environment:
         `renderers.ibl.Ibl`) (background alpha 0). `regions`:
         an optional (H, W) id image of the same view (the label renderer's instances) whose boundaries are

@@ -14,22 +14,32 @@ import trimesh
 
 
 class Pinhole(Protocol):
-    """A pinhole camera in pixels (OpenCV axes): u = fx x/z + cx, v = fy y/z + cy."""
+    """A pinhole camera in pixels (OpenCV axes): u = fx x/z + cx, v = fy y/z + cy.
 
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    width: int
-    height: int
+    Read-only members, so frozen records (chocaff's `Intrinsics`) match."""
+
+    @property
+    def fx(self) -> float: ...
+    @property
+    def fy(self) -> float: ...
+    @property
+    def cx(self) -> float: ...
+    @property
+    def cy(self) -> float: ...
+    @property
+    def width(self) -> int: ...
+    @property
+    def height(self) -> int: ...
 
 
 @runtime_checkable
 class LabelledGeometry(Protocol):
-    """A triangle mesh with one class id per face."""
+    """A triangle mesh with one class id per face (read-only members, so frozen records match)."""
 
-    mesh: trimesh.Trimesh
-    labels: np.ndarray
+    @property
+    def mesh(self) -> trimesh.Trimesh: ...
+    @property
+    def labels(self) -> np.ndarray: ...
 
 
 @dataclass(frozen=True, eq=False)

@@ -21,7 +21,7 @@ import subprocess
 import sys
 import threading
 from pathlib import Path
-from typing import Any, Mapping
+from typing import IO, Any, Mapping
 
 import numpy as np
 
@@ -100,7 +100,7 @@ def write_scene(frame_dir: "str | Path", spec: Mapping[str, Any], arrays: Mappin
 
     frame_dir = Path(frame_dir)
     frame_dir.mkdir(parents=True, exist_ok=True)
-    np.savez(frame_dir / spec["meshes"], **arrays)
+    np.savez(frame_dir / spec["meshes"], **arrays)  # type: ignore[arg-type]  # array names only (the stub fears a key named allow_pickle)
     for name, img in images.items():
         dtype = np.float32 if name.endswith(".hdr") else np.uint8
         if not cv2.imwrite(str(frame_dir / name), np.ascontiguousarray(np.asarray(img, dtype)[:, :, ::-1])):
@@ -127,7 +127,7 @@ class CyclesWorker:
         self.log_path = Path(log) if log is not None else None
         self._proc: subprocess.Popen | None = None
         self._lines: "queue.Queue[str]" = queue.Queue()
-        self._log = None
+        self._log: IO[bytes] | int | None = None  # the log file or subprocess.DEVNULL
         self.info: dict[str, Any] = {}
 
     @property
@@ -220,8 +220,8 @@ class CyclesWorker:
             except (OSError, subprocess.TimeoutExpired, ValueError):
                 proc.kill()
                 proc.wait()
-        if self._log not in (None, subprocess.DEVNULL):
-            self._log.close()  # type: ignore[union-attr]
+        if self._log is not None and not isinstance(self._log, int):  # an int: subprocess.DEVNULL
+            self._log.close()
         self._log = None
 
     def __enter__(self) -> "CyclesWorker":

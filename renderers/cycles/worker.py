@@ -420,7 +420,7 @@ def render_frame(bpy, scene_path: str, out_path: str) -> None:
                 results["rgba"] = passes["Combined"]
                 results["catcher"] = passes["Shadow Catcher"][:, :, :3]
     tmp_out = out_path + ".part.npz"
-    np.savez(tmp_out, **results)
+    np.savez(tmp_out, **results)  # type: ignore[arg-type]  # array names only (the stub fears a key named allow_pickle)
     os.replace(tmp_out, out_path)
 
 
@@ -446,7 +446,7 @@ def main() -> int:
                 reply = {"ok": True, "seconds": time.perf_counter() - t0}
             else:
                 reply = {"ok": False, "error": f"unknown command {cmd!r}"}
-        except Exception as exc:  # a bad frame must not kill the worker: report it and go on
+        except Exception as exc:  # noqa: BLE001 - a bad frame must not kill the worker: report it and go on
             traceback.print_exc(file=sys.stderr)
             reply = {"ok": False, "error": f"{exc.__class__.__name__}: {exc}".replace("\n", " ")}
         replies.write(json.dumps(reply) + "\n")
