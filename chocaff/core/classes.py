@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from enum import IntEnum
+from typing import SupportsInt
 
 import numpy as np
 
@@ -63,7 +64,7 @@ class Category(IntEnum):
     STEM = 2
 
     @classmethod
-    def parse(cls, value: "str | int | Category") -> "Category":
+    def parse(cls, value: object) -> "Category":
         """Accept a name ("box"), an id (0) or a Category; raise ValueError otherwise."""
         if isinstance(value, Category):
             return value
@@ -76,6 +77,8 @@ class Category(IntEnum):
                 value = int(key)
             else:
                 raise ValueError(f"unknown category {value!r} (expected box, nonstem or stem)")
+        if not isinstance(value, SupportsInt):  # None, a list: int() would raise TypeError, not this ValueError
+            raise ValueError(f"unknown category {value!r} (expected box, nonstem or stem)")
         try:
             return cls(int(value))
         except ValueError:

@@ -7,12 +7,13 @@ values; photos and PNGs are sRGB-encoded. Every stage converts through here.
 from __future__ import annotations
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 #: Rec. 709 / sRGB luminance weights of linear RGB.
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 
 
-def srgb_to_linear(x: np.ndarray, dtype: type = np.float32) -> np.ndarray:
+def srgb_to_linear(x: ArrayLike, dtype: type = np.float32) -> np.ndarray:
     """IEC 61966-2-1 decoding of 0..1 values (float32 by default; float64 where colours are computed exactly)."""
     x = np.asarray(x, dtype)
     return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4).astype(dtype)

@@ -24,4 +24,4 @@ class ChocaffError(Exception):
 #: Errors that are the user's input, not a bug: the CLI prints them on one line and
 #: the runner records them as a frame's failure. `RendererError` comes from the
 #: renderers layer, which cannot import ChocaffError.
-USER_ERRORS: tuple[type[Exception], ...] = (ChocaffError, RendererError)
+USER_ERRORS: tuple[type[ChocaffError], type[RendererError]] = (ChocaffError, RendererError)

@@ -40,7 +40,8 @@ class FolderLock:
     `with` block, `acquire` of the same folder hands out a nested hold instead of refusing."""
 
     def __init__(self, key: str, warning: "str | None") -> None:
-        self._key, self.warning, self._open, self._token = key, warning, True, None
+        self._key, self.warning, self._open = key, warning, True
+        self._token: contextvars.Token[frozenset] | None = None
 
     def close(self) -> None:
         with _guard:

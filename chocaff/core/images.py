@@ -125,7 +125,7 @@ def read_image(path: "str | Path", *, mode: str = "unchanged") -> np.ndarray:
                 return np.asarray(im, dtype=np.uint8).copy()
         except ChocaffError:
             raise
-        except Exception as exc:  # PIL raises many types for corrupt files
+        except Exception as exc:  # noqa: BLE001 - PIL raises many types for corrupt files
             raise ChocaffError(f"cannot decode image ({exc.__class__.__name__}: {exc})", path) from None
     img = cv2.imdecode(data, cv2.IMREAD_UNCHANGED)
     if img is None:

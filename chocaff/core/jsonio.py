@@ -30,7 +30,8 @@ def _text(path: Path, what: str) -> str:
 
 def _check_shape(data: Any, expect: "type | None", path: Path, what: str) -> Any:
     if expect is not None and not isinstance(data, expect):
-        kind = {dict: "an object", list: "a list"}.get(expect, expect.__name__)
+        kinds: dict[type, str] = {dict: "an object", list: "a list"}
+        kind = kinds.get(expect, expect.__name__)
         raise ChocaffError(f"{what} must be {kind}, got {type(data).__name__}", path)
     return data
 

@@ -8,7 +8,7 @@ manifests do not depend on the worker count.
 
 from __future__ import annotations
 
-from typing import Callable, Iterator, Sequence, TypeVar
+from typing import Callable, Iterable, Iterator, Sequence, TypeVar
 
 T = TypeVar("T")
 R = TypeVar("R")
@@ -32,7 +32,7 @@ def map_ordered(
     if min_parallel is None:
         min_parallel = 2 * chunksize
 
-    def tracked(it: "Iterator[R]") -> "Iterator[R]":
+    def tracked(it: "Iterator[R]") -> "Iterable[R]":
         if not progress:
             return it
         from rich.progress import track
