@@ -2,6 +2,6 @@
 
 __version__ = "0.2.0"
 
-from chocaff import _compat as _compat  # noqa: E402
+from chocaff import _compat as _compat
 
 _compat.install()  # 0.1's flat module names, deprecated (chocaff/_compat.py)

@@ -37,6 +37,7 @@ from chocaff.core import atomic
 from chocaff.core.errors import ChocaffError
 from chocaff.core.jsonio import as_integer, as_number, as_numbers, field_error, read_json
 from chocaff.core.limits import check_grasp_id, check_object_id
+from chocaff.core.vectors import vec3, vec4
 
 #: Annotation keys this module understands (anything else is kept in `extra`).
 KNOWN_FIELDS = (
@@ -141,7 +142,7 @@ def annotation_from_json(data: Any, path: "str | Path | None" = None) -> Annotat
     rot = data.get("initial_rotation")
     initial = None if rot is None else _number(rot, path, "initial_rotation")
     extra = {k: v for k, v in data.items() if k not in KNOWN_FIELDS}
-    return Annotation(bg, flip, grasp_id, location, quat, object_id, occlusion, initial, extra)  # type: ignore[arg-type]
+    return Annotation(bg, flip, grasp_id, vec3(location), vec4(quat), object_id, occlusion, initial, extra)
 
 
 def read_annotation(path: "str | Path") -> Annotation:
@@ -248,7 +249,7 @@ def quaternion_wxyz(rotation: np.ndarray) -> tuple[float, float, float, float]:
     q = np.array([w, x, y, z])
     if q[0] < 0:
         q = -q
-    return tuple(float(v) for v in q)  # type: ignore[return-value]
+    return vec4(q)
 
 
 def transform(m: np.ndarray, points: np.ndarray) -> np.ndarray:

@@ -28,6 +28,7 @@ from chocaff.core.classes import GRASP_TYPES, HAND_SIDES, Category
 from chocaff.core.errors import ChocaffError
 from chocaff.core.jsonio import as_integer, as_number, as_numbers, read_json
 from chocaff.core.limits import check_grasp_id, check_object_id
+from chocaff.core.vectors import vec3
 
 GRASP_TABLE = "grasp_datastructure.json"
 OBJECT_TABLE = "object_datastructure.json"
@@ -182,7 +183,7 @@ def parse_grasp_table(raw: Any, path: Path, angles: Mapping[int, float] | None =
         tone_t = as_numbers(tone, 3, path, "skin_tone", f"grasp {gid}: field")
         if not all(0.0 <= c <= 1.0 for c in tone_t):
             raise ChocaffError(f"grasp {gid}: skin_tone {tone!r} is not [r, g, b] in 0..1", path)
-        table[gid] = Grasp(gid, object_id, side, gtype, angle, tone_t)  # type: ignore[arg-type]
+        table[gid] = Grasp(gid, object_id, side, gtype, angle, vec3(tone_t))
     return dict(sorted(table.items()))
 
 
@@ -279,4 +280,5 @@ def table_sources(root: "str | Path | None") -> dict[str, str]:
     return out
 
 
-__getattr__ = renamed(__name__, {"load_angle_table": "read_angle_table", "load_grasp_table": "read_grasp_table", "load_object_table": "read_object_table"})  # 0.1's verbs, for one release
+__getattr__ = renamed(__name__, {"load_angle_table": "read_angle_table", "load_grasp_table": "read_grasp_table",  # 0.1's verbs,
+                                  "load_object_table": "read_object_table"})  # for one release

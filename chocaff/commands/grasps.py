@@ -33,7 +33,7 @@ def register(app: typer.Typer) -> None:
         from chocaff.hands.build import build_grasp_folder
         from chocaff.hands.grasps import bundled_grasps_dir
 
-        ids = None
+        ids: list[int] | None = None
         if objects:
             ids = []
             try:

@@ -218,17 +218,17 @@ def register(app: typer.Typer) -> None:
 
         ids = plan_ids([job.usd for job, *_ in prepared], [lm.object_id for _, lm, *_ in prepared],
                        recursive=output.suffix.lower() not in USD_SUFFIXES)
-        prepared = [(job, replace(lm, object_id=oid), method, loaded, png, seconds, assigned)
+        numbered = [(job, replace(lm, object_id=oid), method, loaded, png, seconds, assigned)
                     for (job, lm, method, loaded, png, seconds), (oid, assigned) in zip(prepared, ids)]
 
         written: list[Path] = []
         try:
-            for job, lm, method, loaded, png, seconds, assigned in prepared:
+            for job, lm, method, loaded, png, seconds, assigned in numbered:
                 from chocaff.mesh.usd_io import write_labelled_usd
 
                 write_labelled_usd(job.usd, lm, source_name=job.source.name, source_sha256=loaded.sha256, method=method)
                 written.append(job.usd)
-                if png is not None:
+                if png is not None and job.preview is not None:
                     from chocaff.core.images import write_png
 
                     write_png(job.preview, png)

@@ -36,6 +36,7 @@ import numpy as np
 
 from chocaff.core import atomic
 from chocaff.core.errors import ChocaffError
+from chocaff.core.vectors import vec3
 
 #: chocaff split -> BOP split folder.
 SPLIT_FOLDERS = {"training": "train", "validation": "val"}
@@ -124,7 +125,7 @@ def bop_model(mesh, object_id: int) -> BopModel:
     centre = (v.min(axis=0) + v.max(axis=0)) / 2.0
     mm = np.round((v - centre) * 1000.0, 8)
     return BopModel(bop_obj_id(object_id), int(object_id), mm, np.asarray(mesh.vertex_normals, dtype=np.float64),
-                    np.asarray(mesh.faces, dtype=np.int64), tuple(float(c) for c in centre))
+                    np.asarray(mesh.faces, dtype=np.int64), vec3(centre))
 
 
 def encode_ply(model: BopModel) -> bytes:

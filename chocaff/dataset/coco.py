@@ -19,12 +19,15 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, Iterable
 
 import numpy as np
 
 from chocaff.core.classes import CLASSES, Affordance, Category
 from chocaff.core.errors import ChocaffError
+
+if TYPE_CHECKING:
+    from chocaff.dataset.manifest import FrameRecord
 
 COCO_CLASSES = tuple(c for c in CLASSES if c.id != 0)
 MODES = ("class", "instance")
@@ -60,7 +63,7 @@ def _annotation(ann_id: int, image_id: int, category_id: int, mask: np.ndarray) 
 
 def label_annotations(label: np.ndarray, image_id: int, first_id: int) -> list[dict[str, Any]]:
     """Class mode: annotations (RLE, area, bbox) of every class present in one 0..3 label image."""
-    out = []
+    out: list[dict[str, Any]] = []
     for c in COCO_CLASSES:
         m = label == c.id
         if m.any():
@@ -102,12 +105,13 @@ def export_coco(root: "str | Path", *, split: str | None = None, mode: str = "cl
     ds = open_dataset(root)
     splits = [split] if split else list(ds.splits)
     records = [r for s in splits for r in ds.records(s)]
-    items = records
+    items: Iterable[FrameRecord] = records
     if progress:
         from rich.progress import track
 
         items = track(records, description="exporting", transient=True)
-    images, annotations = [], []
+    images: list[dict[str, Any]] = []
+    annotations: list[dict[str, Any]] = []
     for image_id, r in enumerate(items, 1):
         if "label" not in r.files or "rgb" not in r.files:
             raise ChocaffError(f"frame {r.index} has no label or rgb file: nothing to export", ds.root / r.split / "manifest.jsonl")

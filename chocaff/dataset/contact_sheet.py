@@ -191,7 +191,8 @@ def render_contact_sheet(
         cap = f"{r.split}\n{r.index}  obj {r.object_id}"
         tiles.append((overlay_labels(rgb, label, alpha=alpha), cap))
         if predict is not None:
-            tiles.append((overlay_labels(rgb, np.asarray(predict(r, rgb), dtype=np.uint8), alpha=alpha), f"prediction\n{r.index}  obj {r.object_id}"))
+            tiles.append((overlay_labels(rgb, np.asarray(predict(r, rgb), dtype=np.uint8), alpha=alpha),
+                          f"prediction\n{r.index}  obj {r.object_id}"))
     if columns is None:
         columns = 4
     if title is None:

@@ -51,7 +51,7 @@ import functools
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Mapping
+from typing import Any, Iterable, Mapping, NoReturn
 
 import numpy as np
 
@@ -395,7 +395,7 @@ def read_protocol(path_or_name: "str | Path") -> Protocol:
 
 
 def parse_protocol(data: dict, path: "Path | None" = None) -> Protocol:
-    def fail(msg: str):
+    def fail(msg: str) -> NoReturn:
         raise ChocaffError(msg, path)
 
     known = {"name", "description", "universe", "split", "drop", "categories"}

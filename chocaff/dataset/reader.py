@@ -65,10 +65,10 @@ def check_same_size(paths: "dict[str, Path]") -> None:
     sizes = {}
     for kind, path in paths.items():
         try:
-            size = header_size(path)
+            header = header_size(path)
         except OSError as exc:
             raise ChocaffError(f"cannot read the image ({exc.strerror or type(exc).__name__})", path) from None
-        sizes[kind] = tuple(size) if size is not None else read_kind(path, kind).shape[1::-1]
+        sizes[kind] = tuple(header) if header is not None else read_kind(path, kind).shape[1::-1]
     ref = next(iter(paths))
     for kind, size in sizes.items():
         if size != sizes[ref]:
@@ -236,7 +236,8 @@ def _resplit(root: Path, protocol: Any) -> dict[str, Any]:
     write_split_manifests(staging, kept, splits=protocol.splits)
     if dropped:
         write_split_manifests(staging, dropped)
-    extra = {"previous_protocol": (ds.card.get("protocol") or {}).get("name") if isinstance(ds.card.get("protocol"), dict) else ds.card.get("protocol")}
+    previous = ds.card.get("protocol")
+    extra = {"previous_protocol": previous.get("name") if isinstance(previous, dict) else previous}
     if dropped:
         extra["dropped"] = {"count": len(dropped), "manifest": f"{DROPPED}/manifest.jsonl"}
     card = dataset_card(staging, protocol=protocol, records=kept, config=ds.card.get("config"), seed=ds.card.get("seed"),

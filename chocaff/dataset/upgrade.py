@@ -73,8 +73,8 @@ def _upgrade(root: Path, card: dict, manifests: dict[str, list[FrameRecord]]) ->
                 isinstance(v, dict) and isinstance(v.get("old"), str) and isinstance(v.get("new"), str)
                 for v in journal.values()):
             raise ChocaffError("upgrade journal must map files to their old and new sha256", journal_path)
-        for rel in journal:
-            inside(root, rel, source=journal_path)
+        for listed in journal:
+            inside(root, listed, source=journal_path)
 
     # 1. plan: every palette class image gets its greyscale bytes beside it, recorded in the journal
     already = 0
@@ -122,9 +122,9 @@ def _upgrade(root: Path, card: dict, manifests: dict[str, list[FrameRecord]]) ->
         for r in records:
             sha = dict(r.sha256)
             for kind in CLASS_KINDS:
-                shas = journal.get(r.files.get(kind, ""))
-                if shas is not None and sha.get(kind) == shas["old"]:
-                    sha[kind] = shas["new"]
+                swapped = journal.get(r.files.get(kind, ""))
+                if swapped is not None and sha.get(kind) == swapped["old"]:
+                    sha[kind] = swapped["new"]
             rows.append(FrameRecord(**{**r.to_json(), "sha256": sha}))
         if rows != records:
             write_manifest(manifest_path(root, split), rows)

@@ -67,7 +67,8 @@ def run_frames(
         raise ChocaffError(f"--workers must be at least 1, got {workers}")
     out = make_output_dir(out, "--out")  # refuses links planted inside OUT
     wanted = sorted({str(i) for i in indices}, key=index_key)
-    fingerprint = job.fingerprint() if callable(getattr(job, "fingerprint", None)) else None  # type: ignore[attr-defined]
+    fingerprint_of = getattr(job, "fingerprint", None)  # optional: FrameJob does not require it
+    fingerprint = fingerprint_of() if callable(fingerprint_of) else None
     space = DiskUse(out)
     journal = None
     try:
@@ -132,13 +133,13 @@ def run_frames(
         try:
             with handle_signals(flag):
                 if todo:
-                    n = workers or (default_workers() if executor == "local" else None)
+                    n = workers or default_workers()
                     if executor == "local" and (n == 1 or len(todo) == 1):
                         run_inprocess(job, todo, flag, on_outcome)
                     elif executor == "local":
                         run_local(_pickle_job(job), todo, min(n, len(todo)), flag, on_outcome)
-                    else:
-                        run_ray(_pickle_job(job), todo, n, ray_address, flag, on_outcome)
+                    else:  # Ray: one actor per CPU of the cluster unless --workers says
+                        run_ray(_pickle_job(job), todo, workers, ray_address, flag, on_outcome)
         finally:
             bar.close()
     finally:
@@ -183,12 +184,12 @@ def run_frames(
 
 def _sha_lines(files: "dict[str, str] | None") -> str:
     """`sha256sum` lines ("<hex>  <path>"), so `cd OUT && sha256sum -c files.sha256` verifies them too."""
-    return "".join(f"{files[p]}  {p}\n" for p in sorted(files or {}))
+    return "".join(f"{sha}  {p}\n" for p, sha in sorted((files or {}).items()))
 
 
 def _pickle_job(job: FrameJob) -> bytes:
     try:
         return pickle.dumps(job)
-    except Exception as exc:  # noqa: BLE001
+    except Exception as exc:  # noqa: BLE001 - pickle raises many types for what it cannot send
         raise ChocaffError(f"the frame job cannot be sent to worker processes ({type(exc).__name__}: {exc})") from None
 

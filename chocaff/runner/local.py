@@ -18,7 +18,7 @@ import time
 import traceback
 from collections import deque
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING, Sequence, cast
 
 from chocaff.core.errors import ChocaffError
 from chocaff.runner.attempt import process_one
@@ -213,7 +213,7 @@ def run_local(
                     if not w.exited and w.proc.is_alive():
                         w.proc.terminate()
             live = {w.conn: w for w in pool.values() if not w.exited}
-            for conn in wait(list(live), timeout=0.2):
+            for conn in cast("list[Connection]", wait(list(live), timeout=0.2)):  # the ready ones of `live`
                 w = live[conn]
                 try:
                     msg = conn.recv()

@@ -24,6 +24,7 @@ class Progress:
             MofNCompleteColumn,
             Progress,
             ProgressColumn,
+            Task,
             TextColumn,
             TimeElapsedColumn,
             TimeRemainingColumn,
@@ -31,7 +32,7 @@ class Progress:
         from rich.text import Text
 
         class _Rate(ProgressColumn):
-            def render(self, task):  # type: ignore[no-untyped-def]
+            def render(self, task: Task) -> Text:
                 speed = task.finished_speed or task.speed
                 return Text("  -- frames/s" if speed is None else f"{speed:6.1f} frames/s")
 

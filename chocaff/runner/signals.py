@@ -11,7 +11,8 @@ import contextlib
 import signal
 import sys
 import threading
-from typing import Iterator
+from types import FrameType
+from typing import Callable, Iterator
 
 
 class StopFlag:
@@ -34,8 +35,8 @@ class StopFlag:
         return self.event.is_set()
 
 
-def _handler_for(flag: StopFlag):  # type: ignore[no-untyped-def]
-    def handler(signum, _frame):  # type: ignore[no-untyped-def]
+def _handler_for(flag: StopFlag) -> Callable[[int, FrameType | None], None]:
+    def handler(signum: int, _frame: FrameType | None) -> None:
         if flag.signum is None:
             name = signal.Signals(signum).name
             print(f"\nchocaff: {name}: finishing the frames in progress, then stopping (again to stop now)", file=sys.stderr)
