@@ -111,7 +111,7 @@ def _straight(pre: np.ndarray) -> np.ndarray:
 def motion_kernel(length_px: float, angle_deg: float) -> np.ndarray:
     """A normalised line kernel (box along the motion, anti-aliased), odd size."""
     n = int(math.ceil(length_px)) | 1
-    k = np.zeros((n * 4 + 1, n * 4 + 1), np.float32)
+    k: np.ndarray = np.zeros((n * 4 + 1, n * 4 + 1), np.float32)
     c = n * 2
     t = math.radians(angle_deg)
     dx, dy = math.cos(t) * length_px * 2, math.sin(t) * length_px * 2  # drawn at 4x, then reduced
@@ -234,9 +234,10 @@ def jpeg_roundtrip(rgb: np.ndarray, quality: int) -> np.ndarray:
     if quality <= 0:
         return rgb
     ok, buf = cv2.imencode(".jpg", rgb[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
-    if not ok:
+    back = cv2.imdecode(buf, cv2.IMREAD_COLOR) if ok else None
+    if back is None:
         raise RuntimeError("JPEG encoding failed")
-    return np.ascontiguousarray(cv2.imdecode(buf, cv2.IMREAD_COLOR)[:, :, ::-1])
+    return np.ascontiguousarray(back[:, :, ::-1])
 
 
 #: Rendered pixels whose residual exceeds the photo's by more than this are softened (`match_sharpness`).

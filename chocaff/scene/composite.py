@@ -95,7 +95,8 @@ def apply_randomisation(rgb: np.ndarray, params: dict) -> np.ndarray:
         # OpenCV's generator (seeded per frame from the recorded noise_seed) is ~5x faster than numpy's here
         cv2.setRNGSeed(int(params["noise_seed"]))
         sigma = float(params["noise_sigma"])
-        cv2.randn(noise.reshape(-1), 0.0, sigma)  # one flat channel: a scalar sigma would reach channel 0 only
+        # one flat channel: a scalar sigma would reach channel 0 only (OpenCV takes scalars; its stubs say arrays)
+        cv2.randn(noise.reshape(-1), 0.0, sigma)  # type: ignore[call-overload]
     # add, round half to even, saturate to 0..255 and convert in one pass (== clip(rint(img + noise)))
     return cv2.add(img, noise, dtype=cv2.CV_8U)
 
@@ -110,7 +111,7 @@ def contact_shadow(photo: np.ndarray, footprint_uv: np.ndarray, *, strength: flo
     import cv2 as _cv2
 
     hull = _cv2.convexHull(np.round(footprint_uv * 4).astype(np.int32))  # 2 fractional bits
-    shade = np.zeros(photo.shape[:2], np.float32)
+    shade: np.ndarray = np.zeros(photo.shape[:2], np.float32)
     _cv2.fillConvexPoly(shade, hull, 1.0, lineType=_cv2.LINE_AA, shift=2)
     width = float(np.ptp(footprint_uv[:, 0])) if len(footprint_uv) else 0.0
     sigma = blur_px if blur_px is not None else max(1.5, 0.12 * width)

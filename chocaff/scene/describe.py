@@ -19,6 +19,7 @@ import numpy as np
 from chocaff.core import atomic
 from chocaff.core.camera import Intrinsics
 from chocaff.core.errors import ChocaffError
+from chocaff.core.vectors import vec2
 from chocaff.scene.backgrounds import SURFACES, _plane, _read_rgb, fit_image, horizon_row, pitch_from_horizon
 from chocaff.scene.distractors import plane_frame
 
@@ -113,7 +114,7 @@ def describe_photo(photo: Path, k: Intrinsics, *, camera_height_m: float, pitch_
     if preview is not None:
         from chocaff.core.images import encode_png
 
-        atomic.write_bytes(preview, encode_png(draw_preview(image, k, camera_height_m, pitch_deg, tuple(rows), cube_m)))
+        atomic.write_bytes(preview, encode_png(draw_preview(image, k, camera_height_m, pitch_deg, vec2(rows), cube_m)))
     atomic.write_json(meta, data)
     return data
 

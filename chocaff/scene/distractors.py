@@ -33,6 +33,7 @@ import cv2
 import numpy as np
 
 from chocaff.core.camera import Intrinsics
+from chocaff.core.vectors import vec3
 
 #: Texture patterns a tablecloth may have (chocaff.scene.materials.procedural_texture).
 CLOTH_PATTERNS = ("checker", "stripes", "dots", "plain", "label")
@@ -90,7 +91,7 @@ def draw_tablecloth(rng: np.random.Generator) -> TableclothDraw:
     """A random tablecloth; the draw order is fixed (reproducible from the generator state)."""
     pattern = CLOTH_PATTERNS[int(rng.integers(len(CLOTH_PATTERNS)))]
     idx = rng.choice(len(CLOTH_COLOURS), size=3, replace=False)
-    cols = tuple(tuple(float(c) for c in CLOTH_COLOURS[int(i)]) for i in idx)
+    cols = tuple(vec3(CLOTH_COLOURS[int(i)]) for i in idx)
     return TableclothDraw(
         pattern=pattern, colours=cols, tile_m=float(rng.uniform(0.12, 0.4)), angle_deg=float(rng.uniform(-30, 30)),
         offset_m=(float(rng.uniform(0, 1)), float(rng.uniform(0, 1))), far_m=float(rng.uniform(1.2, 2.2)),
@@ -264,7 +265,7 @@ def surface_samples(mesh, spacing: float = SAMPLE_SPACING_M) -> np.ndarray:
     return np.concatenate([np.asarray(pts), np.asarray(mesh.vertices)])
 
 
-def world_from_distractor(d: DistractorDraw, camera_height_m: float, pitch_deg: float) -> np.ndarray:
+def world_from_distractor(d: DistractorDraw | ContainerDraw | SecondHandDraw, camera_height_m: float, pitch_deg: float) -> np.ndarray:
     """4x4 CHOC-world pose of a distractor standing on the plane."""
     n, right, fwd = plane_frame(pitch_deg)
     c, s = math.cos(math.radians(d.yaw_deg)), math.sin(math.radians(d.yaw_deg))
@@ -348,7 +349,8 @@ class _Placer:
         for _ in range(count):
             kind, size, colour = _draw_one(rng)
             _, samples, centre0, radius = _shape(kind, size)
-            d = self.place(rng, samples, centre0, radius, lambda r, f, y: DistractorDraw(kind, size, colour, r, f, y))
+            d = self.place(rng, samples, centre0, radius,
+                           lambda r, f, y: DistractorDraw(kind, size, colour, r, f, y))  # noqa: B023 - place() calls it now
             if d is not None:
                 out.append(d)
         return out
@@ -484,7 +486,7 @@ def place_clutter(rng: np.random.Generator, keep_out_world: np.ndarray, k: Intri
         for i in rng.choice(len(containers), size=n, replace=False):  # no container twice in one frame
             oid = int(containers[int(i)])
             sh = container_shape(oid)
-            d = placer.place(rng, sh.samples, sh.centre, sh.radius, lambda r, f, y: ContainerDraw(oid, r, f, y))
+            d = placer.place(rng, sh.samples, sh.centre, sh.radius, lambda r, f, y: ContainerDraw(oid, r, f, y))  # noqa: B023 - called now
             if d is not None:
                 cont.append(d)
     hand = None

@@ -28,6 +28,7 @@ import numpy as np
 
 from chocaff.core.errors import ChocaffError
 from chocaff.core.colour import LUMA, srgb_to_linear
+from chocaff.core.vectors import vec3
 
 HDRI_FOLDER = "hdri"
 HDRI_SCENES = ("indoor", "outdoor")
@@ -76,7 +77,7 @@ def read_exr(path: "str | Path") -> np.ndarray:
         raise
     except FileNotFoundError:
         raise ChocaffError("HDRI not found", path) from None
-    except Exception as exc:  # OpenEXR raises plain RuntimeError/OSError for unreadable files
+    except Exception as exc:  # noqa: BLE001 - OpenEXR raises plain RuntimeError/OSError for unreadable files
         raise ChocaffError(f"cannot read HDRI ({exc.__class__.__name__}: {exc})", path) from None
     if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.shape[1] != 2 * rgb.shape[0]:
         raise ChocaffError(f"HDRI must be equirectangular (width = 2 x height), got {rgb.shape[1]}x{rgb.shape[0]}", path)
@@ -303,7 +304,7 @@ class EnvironmentCache:
                 sh = remove_directional(sh, d_env, np.asarray(light.colour) / np.maximum(gain, 1e-12))
         lights = tuple(DirectionalLight(l.direction, l.colour, shadows=True) for l in lighting.lights)
         key = f"{lighting.source}:{lighting.name}"
-        return Ibl(sh=sh, atlas=atlas, camera_from_env=rot, gain=tuple(float(g) for g in gain), lights=lights,
+        return Ibl(sh=sh, atlas=atlas, camera_from_env=rot, gain=vec3(gain), lights=lights,
                    atlas_key=key)
 
 
@@ -344,7 +345,7 @@ def draw_environment_lighting(rng: np.random.Generator, *, background_name: str,
     c = sun_share * colour
     c = np.minimum(c, 0.7 * np.asarray(sh)[0] / 0.282095)
     if float(c @ LUMA) > 1e-6:
-        lights.append(Light(tuple(float(v) for v in -d_cam), tuple(float(v) for v in c * gain), "sun"))
+        lights.append(Light(vec3(-d_cam), vec3(c * gain), "sun"))
     if extra:
         az, el = 2.0 * math.pi * extra_u[0], math.radians(15.0 + 60.0 * extra_u[1])
         src = np.array([math.cos(el) * math.sin(az), math.sin(el), math.cos(el) * math.cos(az)])
@@ -354,10 +355,9 @@ def draw_environment_lighting(rng: np.random.Generator, *, background_name: str,
         strength = (lo + (hi - lo) * extra_u[2]) * max(mean_e, 1e-6) * math.pi
         warm = 0.85 + 0.3 * extra_u[3]  # a little warmer or cooler than white
         col = np.array([warm, 1.0, 2.0 - warm]) * strength * gain
-        lights.append(Light(tuple(float(v) for v in -src), tuple(float(v) for v in col), "extra"))
+        lights.append(Light(vec3(-src), vec3(col), "extra"))
     params = {"exposure": round(exposure, 6), "sun_share": round(sun_share, 6), "extra_light": extra}
-    return FrameLighting(source, name, file, yaw, tuple(tuple(float(v) for v in row) for row in rot),
-                         tuple(float(g) for g in gain), tuple(lights), params)
+    return FrameLighting(source, name, file, yaw, tuple(vec3(row) for row in rot), vec3(gain), tuple(lights), params)
 
 
 __getattr__ = renamed(__name__, {"load_hdris": "read_hdris"})  # 0.1's verbs, for one release

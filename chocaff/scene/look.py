@@ -55,7 +55,8 @@ class Look:
             if unknown:
                 raise ChocaffError(f"--camera-effects: unknown {', '.join(unknown)} (all, none, or of "
                                    f"{', '.join(EFFECTS)})")
-        camera = CameraEffects(**{field: name in names for name, field in EFFECTS.items()})
+        # the keys are only CameraEffects' bool switches (EFFECTS' values), which mypy cannot see
+        camera = CameraEffects(**{field: name in names for name, field in EFFECTS.items()})  # type: ignore[arg-type]
         return cls(light=light, shadows=bool(shadows), camera=camera)
 
     def to_json(self) -> dict:

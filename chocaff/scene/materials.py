@@ -21,6 +21,7 @@ from typing import Any, Mapping, Sequence
 import numpy as np
 import trimesh
 
+from chocaff.core.vectors import vec3
 from renderers.types import Surface
 
 TEXTURE_SIZE = 256
@@ -141,16 +142,16 @@ def surface_of(key: str, mesh: trimesh.Trimesh, material: Mapping[str, Any] | No
         texture = procedural_texture(str(tex.get("pattern", "cardboard")), seed, tex.get("colors") or [p["base"]])
         mesh = box_projected_uv(mesh)
     smooth = texture is None and p["kind"] != "cardboard"
-    base = (1.0, 1.0, 1.0) if texture is not None else tuple(float(c) for c in p["base"])
+    base = (1.0, 1.0, 1.0) if texture is not None else vec3(p["base"])
     return mesh, Surface(kind=p["kind"], base_colour=base, alpha=float(p["alpha"]), roughness=float(p["roughness"]),
                          metallic=float(p["metallic"]), blend=bool(p["blend"]), smooth=smooth, texture=texture,
                          ior=float((material or {}).get("ior", 1.5)),
-                         tint=tuple(float(c) for c in p["base"]))
+                         tint=vec3(p["base"]))
 
 
 def skin_surface(tone: Sequence[float]) -> Surface:
     """A flat skin tone (linear RGB): the arm without a per-frame look, and the resting second arm."""
-    c = tuple(float(v) for v in tone)[:3]
+    c = vec3(list(tone)[:3])
     return Surface(kind="skin", base_colour=c, roughness=SKIN_ROUGHNESS, smooth=True, ior=1.5, tint=c)
 
 

@@ -33,7 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -41,7 +41,8 @@ from scipy.spatial.transform import Rotation
 from chocaff.core.camera import Intrinsics
 from chocaff.core.errors import ChocaffError
 from chocaff.core.limits import MAX_FRAMES, check_frames
-from chocaff.choc.poses import (Annotation, camera_from_object, pixel_ray_world, project_points,  # noqa: F401
+from chocaff.core.vectors import vec3
+from chocaff.choc.poses import (Annotation, camera_from_object, pixel_ray_world, project_points,
                                 quaternion_wxyz, rigid, rotation_between, rotation_x, rotation_z, transform,
                                 world_from_object, world_to_camera)
 
@@ -81,7 +82,7 @@ class ObjectGeometry:
     def from_mesh(cls, object_id: int, mesh, open_top: bool = False) -> "ObjectGeometry":
         try:
             pts = np.asarray(mesh.convex_hull.vertices, dtype=np.float64)
-        except Exception:  # degenerate meshes: fall back to the bounding box corners
+        except Exception:  # noqa: BLE001 - degenerate meshes: fall back to the bounding box corners
             pts = np.asarray(trimesh_bounds_corners(mesh.bounds))
         return cls(int(object_id), pts, float(mesh.bounds[1][2] - mesh.bounds[0][2]), bool(open_top))
 
@@ -146,7 +147,7 @@ def _annotation(background: str, object_id: int, world_from_pose: np.ndarray, gr
                 angle: float | None) -> Annotation:
     return Annotation(
         background_id=background, flip_box=False, grasp_id=grasp_id,
-        location_xyz=tuple(float(v) for v in world_from_pose[:3, 3]),  # type: ignore[arg-type]
+        location_xyz=vec3(world_from_pose[:3, 3]),
         pose_quaternion_wxyz=quaternion_wxyz(world_from_pose[:3, :3]),
         object_id=int(object_id), occlusion_ratio=None, initial_rotation=angle,
     )
@@ -248,7 +249,7 @@ def sample_hand_pose(rng: np.random.Generator, obj: ObjectGeometry, *, grasp_id:
             reject("arm end in view")
             continue
         view = math.degrees(math.acos(float(np.clip(rot[:, 2] @ (-target / d), -1.0, 1.0))))
-        params = {"yaw_deg": math.degrees(yaw), "offer": bool(offer), "view_angle_deg": view}
+        params: dict[str, Any] = {"yaw_deg": math.degrees(yaw), "offer": bool(offer), "view_angle_deg": view}
         params.update({"offer_tilt_deg": math.degrees(lean), "offer_roll_deg": math.degrees(roll)} if offer
                       else {"tilt_deg": [math.degrees(tx), math.degrees(ty)]})
         return PosePlan(a, "hand", float(d), float(clip), low, tries, params)
@@ -315,7 +316,7 @@ def table_counts(n_pairs: int, frames_per_pair: int, table_fraction: float) -> l
     return [int(math.floor((i + 1) * per + 0.5) - math.floor(i * per + 0.5)) for i in range(n_pairs)]
 
 
-def plan_frames(pairs: Sequence[tuple[int, str, str]], grasps_by_object: dict[int, Sequence[int]], *,
+def plan_frames(pairs: Sequence[tuple[int, str, str]], grasps_by_object: Mapping[int, Sequence[int]], *,
                 frames_per_pair: int, table_top_fraction: float, limit: "int | None" = None) -> list[FrameSpec]:
     """Frames for (object id, background, split) pairs, in the given order; hand frames cycle through the
     object's grasps (continuing across backgrounds) so every grasp gets used. `limit`: only the first that

@@ -100,7 +100,7 @@ def light_view_lookup(mask: np.ndarray, ndc_from_camera: np.ndarray, plane: Plan
     sel = region[y0:y0 + bh, x0:x0 + bw]
     col = np.where(sel & np.isfinite(col), col, -10.0).astype(np.float32)
     row = np.where(sel & np.isfinite(row), row, -10.0).astype(np.float32)
-    m = mask.astype(np.float32)
+    m: np.ndarray = mask.astype(np.float32)
     if blur_px > MAX_BLUR_PX:  # a wide filter on a smaller map: the same penumbra at a fraction of the cost
         f = blur_px / MAX_BLUR_PX
         small = (max(int(round(w / f)), 1), max(int(round(h / f)), 1))

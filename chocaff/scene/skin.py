@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from chocaff.core.colour import srgb_to_linear
+from chocaff.core.vectors import vec3
 
 #: Skin tones (sRGB 0..1) from very light to very dark, as photographed forearms under room light;
 #: a frame's tone is a random point on this polyline (plus a little hue jitter), light and dark alike.
@@ -111,7 +112,7 @@ def draw_skin(rng: np.random.Generator, *, sleeves: bool = True) -> SkinDraw:
 
     t = float(rng.uniform(0.0, 1.0))
     jitter = rng.normal(0.0, 0.02, 3) * np.array([1.0, 0.8, 0.8])
-    tone = tuple(float(c) for c in np.clip(tone_at(t) + jitter, 0.05, 0.97))
+    tone = vec3(np.clip(tone_at(t) + jitter, 0.05, 0.97))
     blotch, redness = float(rng.uniform(0.06, 0.16)), float(rng.uniform(0.03, 0.09))
     crease, detail = float(rng.uniform(0.15, 0.35)), float(rng.uniform(0.08, 0.16))
     seed = int(rng.integers(0, 2**31 - 1))
@@ -119,10 +120,10 @@ def draw_skin(rng: np.random.Generator, *, sleeves: bool = True) -> SkinDraw:
     cut = float(rng.uniform(*SLEEVE_CUT_M))
     pattern = CLOTH_PATTERNS[int(rng.integers(len(CLOTH_PATTERNS)))]
     idx = rng.choice(len(CLOTH_COLOURS), size=3, replace=False)
-    cols = tuple(tuple(float(c) for c in CLOTH_COLOURS[int(i)]) for i in idx)
+    cols = tuple(vec3(CLOTH_COLOURS[int(i)]) for i in idx)
     tile = float(rng.uniform(*CLOTH_TILE_M))
     cuff = float(rng.uniform(*CUFF_WIDTH_M)) if rng.uniform() < CUFF_PROBABILITY else 0.0
-    cuff_colour = tuple(float(c) for c in CLOTH_COLOURS[int(rng.integers(len(CLOTH_COLOURS)))])
+    cuff_colour = vec3(CLOTH_COLOURS[int(rng.integers(len(CLOTH_COLOURS)))])
     sleeve_seed = int(rng.integers(0, 2**31 - 1))
     sleeve = SleeveDraw(cut, pattern, cols, tile, cuff, cuff_colour, sleeve_seed) if wear else None
     note = None
@@ -145,7 +146,8 @@ def wave_bank(points: np.ndarray, n: int = WAVES) -> tuple[np.ndarray, np.ndarra
     rng = np.random.default_rng(0x3A7E)
     dirs = rng.normal(size=(n, 3))
     dirs /= np.linalg.norm(dirs, axis=1, keepdims=True)
-    lam = np.exp(rng.uniform(*np.log(WAVELENGTH_M), n))
+    lo, hi = np.log(WAVELENGTH_M)
+    lam = np.exp(rng.uniform(lo, hi, n))
     arg = np.asarray(points, np.float64) @ (dirs * (2.0 * np.pi / lam)[:, None]).T
     return np.cos(arg), np.sin(arg), lam
 
