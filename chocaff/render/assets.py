@@ -79,7 +79,7 @@ class SceneAssets:
             mesh = read_grasp_mesh(grasp_id, self.grasp_roots.get(grasp_id, self.grasp_root))
             try:
                 hull = np.asarray(mesh.convex_hull.vertices)
-            except Exception:  # a degenerate mesh (qhull refuses it): its vertices bound it as well
+            except Exception:  # noqa: BLE001 - a degenerate mesh (qhull refuses it): its vertices bound it as well
                 hull = np.asarray(mesh.vertices)
             got = self._hands[grasp_id] = (mesh, hull)
             self._keys[("grasp", grasp_id)] = mesh_key("grasp", grasp_id, mesh)

@@ -48,7 +48,9 @@ from chocaff.choc.poses import (
 )
 
 if TYPE_CHECKING:
+    from chocaff.dataset.protocol import Protocol
     from chocaff.runner.records import RunResult
+    from renderers.label_renderer import LabelRenderer
 
 FILE_MODES = ("link", "copy", "none")
 DEFAULT_QC_THRESHOLD = defaults.QC_THRESHOLD
@@ -68,7 +70,7 @@ class ChocRenderConfig:
     choc_root: Path
     out: Path
     labels: Mapping[int, Path]  # CHOC object id -> labelled USD
-    protocol: Any  # chocaff.dataset.protocol.Protocol
+    protocol: Protocol
     intrinsics: Intrinsics = CHOC_INTRINSICS
     platform: str = defaults.GL_PLATFORM
     alignment: str = AlignmentConvention.CHOC.value
@@ -218,7 +220,7 @@ class ChocFrameJob:
 
     def __init__(self, config: ChocRenderConfig) -> None:
         self.config = config
-        self._renderer = None
+        self._renderer: LabelRenderer | None = None
         self._meshes: dict[int, Any] = {}
         self._keys: dict[int, str] = {}  # GPU cache key of each loaded mesh (chocaff.render.keys)
 
@@ -226,7 +228,7 @@ class ChocFrameJob:
         return {"config": self.config}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(state["config"])
+        ChocFrameJob.__init__(self, state["config"])
 
     def fingerprint(self) -> str:
         return hashlib.sha256(json.dumps(self.config.to_json(), sort_keys=True).encode()).hexdigest()
@@ -278,6 +280,7 @@ class ChocFrameJob:
         cfg = self.config
         if self._renderer is None:
             self.setup()
+        assert self._renderer is not None
         name = index_name(index)
         ann_path = frame_path(cfg.choc_root, "annotations", name)
         a = read_annotation(ann_path)
@@ -315,7 +318,7 @@ class ChocFrameJob:
 
         pose = camera_from_object(a, convention="opengl", alignment=cfg.alignment, table=cfg.angles)
         result = self._renderer.render([RenderItem(self._keys[a.object_id], lm, pose)], outputs=("labels",))
-        affordance = result.labels
+        affordance = result.need("labels")
         stats = frame_stats(affordance, mask)
         label = stats.label
 
@@ -392,7 +395,7 @@ def build_config(
     labels: "str | Path",
     out: "str | Path",
     *,
-    protocol: "str | Path | Any" = "choc_aff",
+    protocol: "str | Path | Protocol" = "choc_aff",
     intrinsics: Intrinsics | None = None,
     platform: str = defaults.GL_PLATFORM,
     alignment: str = defaults.ALIGNMENT,
@@ -408,7 +411,7 @@ def build_config(
     root = Path(choc_root)
     check_root(root)
     library = read_label_library(labels)
-    proto = protocol if hasattr(protocol, "assign") else read_protocol(protocol)
+    proto = read_protocol(protocol) if isinstance(protocol, (str, Path)) else protocol
     return ChocRenderConfig(
         choc_root=root.resolve(),
         out=Path(out).resolve(),

@@ -150,7 +150,7 @@ def write_extra(out: Path, meshes: Mapping[int, Any], grasp_dir: Path, grasps: M
     raw_rows = []
     for folder in sorted(set(folder_of.values()) | {Path(grasp_dir)}):
         doc = raw if folder == Path(grasp_dir) else read_json(folder / GRASP_TABLE, "grasp table")
-        raw_rows += [r for r in (doc.get("grasps") if isinstance(doc, dict) else doc)
+        raw_rows += [r for r in (doc.get("grasps", []) if isinstance(doc, dict) else doc)
                      if folder_of.get(int(r.get("id", r.get("grasp_id")))) == folder]
     table["grasps"] = sorted(raw_rows, key=lambda r: int(r.get("id", r.get("grasp_id"))))
     for r in table["grasps"]:

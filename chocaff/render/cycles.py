@@ -142,7 +142,8 @@ def mesh_record(item: FrameMesh, name: str, surfaces: "SurfaceCache") -> tuple[d
                            "camera_from_mesh": np.asarray(item.camera_from_mesh, float).tolist(),
                            "material": principled(surface, skin=item.skin_tone is not None)}
     if surface.texture is not None:
-        arrays[f"{name}_uv"] = np.asarray(tri.visual.uv, np.float32)
+        # a textured surface's mesh has TextureVisuals (scene.materials.surface_of), which mypy cannot see
+        arrays[f"{name}_uv"] = np.asarray(tri.visual.uv, np.float32)  # type: ignore[union-attr]
         rec["uv"] = f"{name}_uv"
         images[f"{name}_texture.png"] = surface.texture
         rec["material"]["texture"] = f"{name}_texture.png"

@@ -214,19 +214,19 @@ class FrameDescriber:
             meshes.append(FrameMesh(f"distractor:{d.kind}:{d.size_m}:{d.colour}", "everyday", distractor_mesh_cached(d),
                                     world_to_camera(world_from_distractor(d, h, pitch)), INSTANCE_DISTRACTOR, 0,
                                     material=material))
-        for d in drawn.containers:
-            other, _ = self.assets.object(d.object_id)
-            draws.append(d)
-            meshes.append(FrameMesh(self.assets.key("object", d.object_id), "container", other.mesh,
-                                    world_to_camera(world_from_distractor(d, h, pitch)), INSTANCE_DISTRACTOR, own, other,
+        for container in drawn.containers:
+            other, _ = self.assets.object(container.object_id)
+            draws.append(container)
+            meshes.append(FrameMesh(self.assets.key("object", container.object_id), "container", other.mesh,
+                                    world_to_camera(world_from_distractor(container, h, pitch)), INSTANCE_DISTRACTOR, own, other,
                                     material=other.meta.get("material")))
         if drawn.second_hand is not None:
-            d = drawn.second_hand
-            mesh = self.assets.hand(d.grasp_id)[0]
-            draws.append(d)
-            meshes.append(FrameMesh(self.assets.key("grasp", d.grasp_id), "second_arm", mesh,
-                                    world_to_camera(world_from_second_hand(d, mesh.vertices, h, pitch)), INSTANCE_ARM,
-                                    int(Affordance.ARM), skin_tone=_tone(self.grasps[d.grasp_id])))
+            second = drawn.second_hand
+            mesh = self.assets.hand(second.grasp_id)[0]
+            draws.append(second)
+            meshes.append(FrameMesh(self.assets.key("grasp", second.grasp_id), "second_arm", mesh,
+                                    world_to_camera(world_from_second_hand(second, mesh.vertices, h, pitch)), INSTANCE_ARM,
+                                    int(Affordance.ARM), skin_tone=_tone(self.grasps[second.grasp_id])))
         return tuple(draws), meshes
 
     def _skin(self, streams: FrameStreams, grasp: "Grasp | None"):

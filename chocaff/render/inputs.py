@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING
 
 from chocaff.core.classes import Category
 from chocaff.core.errors import ChocaffError
+from chocaff.core.vectors import vec3
 from chocaff.render.assets import ArmInfo, ObjectRef, SceneAssets
 
 if TYPE_CHECKING:
@@ -165,5 +166,5 @@ def arm_infos(grasp_root: Path | None, grasp_roots: dict[int, Path], grasp_ids: 
             tables[folder] = (wrist_to_end(hand if isinstance(hand, dict) else {}), grasp_extras(folder) if raw else {})
         end, rows = tables[folder]
         direction = (rows.get(int(gid)) or {}).get("forearm_direction")
-        out[gid] = ArmInfo(None if direction is None else tuple(float(v) for v in direction), end)  # type: ignore[arg-type]
+        out[gid] = ArmInfo(None if direction is None else vec3(direction), end)
     return out

@@ -59,5 +59,6 @@ def label_views(renderer: "LabelRenderer", meshes: Sequence[FrameMesh]) -> Label
     else:
         full = alone = renderer.render(full_items, outputs=("labels", "depth", "instance", "nocs"))
     has_clutter = any(m.instance == INSTANCE_DISTRACTOR for m in meshes)
-    depth = np.where(full.instance == INSTANCE_DISTRACTOR, 0.0, full.depth) if has_clutter else full.depth
-    return LabelViews(full.labels, full.instance, depth.astype(np.float32, copy=False), alone.labels, alone.nocs)
+    instance, depth = full.need("instance"), full.need("depth")
+    depth = np.where(instance == INSTANCE_DISTRACTOR, 0.0, depth) if has_clutter else depth
+    return LabelViews(full.need("labels"), instance, depth.astype(np.float32, copy=False), alone.need("labels"), alone.need("nocs"))

@@ -42,7 +42,7 @@ def summarise(
         flagged = [r for r in records if qc_threshold is not None and r.qc_iou is not None and r.qc_iou < qc_threshold]
     names = list(splits or []) + sorted({r.split for r in records} - set(splits or []))
     per_split = {s: 0 for s in names}
-    pixels = {s: Counter() for s in names}
+    pixels: dict[str, Counter[str]] = {s: Counter() for s in names}
     for r in records:
         per_split[r.split] += 1
         pixels[r.split].update({k: int(v) for k, v in r.class_pixels.items()})
