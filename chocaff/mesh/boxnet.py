@@ -35,7 +35,9 @@ def box_mesh(s: ContainerSpec, max_edge: float = 0.03) -> tuple[np.ndarray, np.n
     outline.append((-w / 2, h))
     poly = np.array(outline)
     n = len(poly)
-    verts, uvs, faces = [], [], []
+    verts: list[np.ndarray] = []
+    uvs: list[tuple[float, float]] = []
+    faces: list[tuple[int, int, int]] = []
 
     def quad(p: list[np.ndarray], uv: list[tuple[float, float]]) -> None:
         base = len(verts)

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from chocaff.core.classes import Category
+from chocaff.core.vectors import vec3
 
 #: The category each builder's shape makes.
 SHAPE_CATEGORY: dict[str, Category] = {
@@ -109,7 +110,7 @@ def _p(**kw: float) -> tuple[tuple[str, float], ...]:
 
 def _hex(s: str) -> tuple[float, float, float]:
     s = s.lstrip("#")
-    return tuple(round(int(s[i : i + 2], 16) / 255.0, 4) for i in (0, 2, 4))  # type: ignore[return-value]
+    return vec3(round(int(s[i : i + 2], 16) / 255.0, 4) for i in (0, 2, 4))
 
 
 # Rows: id -> (kind, shape, params, material kind, colour, opacity, pattern, pattern colours).

@@ -88,11 +88,11 @@ DEFAULTS: dict[str, Any] = {
     "escape_fraction": 0.05,  # a side escaping with >= this share of its rays faces the outside
     "lid_max_tilt_deg": 40.0,  # hull facets within this angle of +z form the lid (tilted tops up to ~30 deg)
     "cavity_lid_fraction": 0.03,  # an enclosed side seeing the lid with >= this share faces the cavity
-    "lid_escape_fraction": 0.1,
+    "lid_escape_fraction": 0.1,  # a lid candidate whose underside sees this much sky is not over a cavity
     "lid_subdivisions": 25.0,  # lid pieces are at most diagonal / this long (pruned one by one)
     "lid_levels": (0.95, 0.88, 0.8),  # cut-off hull heights tried after vertex rings (share of height)
     "lid_max_roofed": 0.1,  # a cut-off lid may have mesh above at most this share of its area
-    "lid_level_gain": 0.25,  # a lower lid is used only if the higher ones enclose 1/(1+gain) less  # a lid candidate whose underside sees this much sky is not over a cavity
+    "lid_level_gain": 0.25,  # a lower lid is used only if the higher ones enclose 1/(1+gain) less
     "lid_dominance": 0.5,  # outside needs escape >= this times the lid share
     "rim_max_angle_deg": 45.0,  # a cavity face near the lid whose outward normal is this close to the lid's is rim
     "rim_max_depth": 0.3,  # ... and lies at most this share of the local wall thickness below the lid
@@ -174,7 +174,7 @@ def lid_triangles(
         verts = np.concatenate([verts[verts[:, 2] <= level], np.asarray(seg).reshape(-1, 3)])
     try:
         hull = trimesh.convex.convex_hull(verts)
-    except Exception:  # flat or degenerate point set (qhull): no lid
+    except Exception:  # noqa: BLE001 - flat or degenerate point set (qhull): no lid
         return np.zeros((0, 3, 3))
     keep = hull.face_normals[:, 2] > math.cos(math.radians(max_tilt_deg))
     tris = hull.triangles[keep]
@@ -456,6 +456,7 @@ def label_faces(mesh: trimesh.Trimesh, category: Category, **params: Any) -> Lab
     # Where to put the lid: the full hull's top, unless a cut-off hull (something rises
     # above the rim) encloses clearly more cavity in a quick, coarse run.
     levels = lid_levels(verts, p["lid_levels"])
+    scores: list[float]
     best_level, scores = None, []
     if len(levels) > 1:
         quick = hemisphere_directions(16, p["min_elevation"])

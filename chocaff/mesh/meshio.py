@@ -26,7 +26,7 @@ from chocaff._compat import renamed
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import trimesh
@@ -78,8 +78,8 @@ def parse_category(value: "str | int | Category", path: "str | Path | None" = No
 def _read_trimesh_file(path: Path) -> tuple[trimesh.Trimesh, str | None]:
     """One mesh from a trimesh-readable file; scenes are flattened with their transforms."""
     try:
-        loaded = trimesh.load(str(path), process=False, force="scene")
-    except Exception as exc:  # trimesh raises many types for bad files
+        loaded = cast(trimesh.Scene, trimesh.load(str(path), process=False, force="scene"))  # force: always a Scene
+    except Exception as exc:  # noqa: BLE001 - trimesh raises many types for bad files
         raise ChocaffError(f"cannot read mesh ({type(exc).__name__}: {' '.join(str(exc).split())[:160]})", path) from None
     geoms = []
     for node in loaded.graph.nodes_geometry:
@@ -98,10 +98,10 @@ def _read_trimesh_file(path: Path) -> tuple[trimesh.Trimesh, str | None]:
     # Merging parts keeps the geometry always; where trimesh cannot keep their UVs (texture + colour parts, or
     # an error), the loss is never silent: the warning is printed by label-mesh and recorded in the USD.
     try:
-        mesh = trimesh.util.concatenate(geoms)
+        mesh = cast(trimesh.Trimesh, trimesh.util.concatenate(geoms))  # of Trimeshes: a Trimesh
         reason = "trimesh merged their visuals without UVs" if _has_uv(geoms) and not _has_uv([mesh]) else None
     except Exception as exc:  # noqa: BLE001 - trimesh raises many types for unmergeable visuals
-        mesh = trimesh.util.concatenate([trimesh.Trimesh(g.vertices, g.faces, process=False) for g in geoms])
+        mesh = cast(trimesh.Trimesh, trimesh.util.concatenate([trimesh.Trimesh(g.vertices, g.faces, process=False) for g in geoms]))
         reason = " ".join(f"{type(exc).__name__}: {exc}".split())[:120]
     if reason is None:
         return mesh, None
@@ -110,7 +110,7 @@ def _read_trimesh_file(path: Path) -> tuple[trimesh.Trimesh, str | None]:
 
 
 def _has_uv(meshes: "list[trimesh.Trimesh]") -> bool:
-    return any(getattr(m.visual, "uv", None) is not None and len(m.visual.uv) for m in meshes)
+    return any((uv := getattr(m.visual, "uv", None)) is not None and len(uv) for m in meshes)
 
 
 def _read_usd_file(path: Path) -> tuple[trimesh.Trimesh, dict[str, Any]]:
@@ -120,7 +120,8 @@ def _read_usd_file(path: Path) -> tuple[trimesh.Trimesh, dict[str, Any]]:
     from chocaff.mesh import usd_io
 
     stage, _ = usd_io.open_stage(path)
-    parts, meta = [], {}
+    parts: list[trimesh.Trimesh] = []
+    meta: dict[str, Any] = {}
     for prim in stage.Traverse():
         if prim.IsA(UsdGeom.Mesh) and UsdGeom.Imageable(prim).ComputeVisibility() != UsdGeom.Tokens.invisible:
             m, _ = usd_io.mesh_from_usd_prim(UsdGeom.Mesh(prim), path, world=True)
@@ -131,7 +132,7 @@ def _read_usd_file(path: Path) -> tuple[trimesh.Trimesh, dict[str, Any]]:
                     meta = usd_io.decode_meta(custom)
     if not parts:
         raise ChocaffError("no Mesh prim with faces in USD stage", path)
-    mesh = parts[0] if len(parts) == 1 else trimesh.util.concatenate(parts)
+    mesh = parts[0] if len(parts) == 1 else cast(trimesh.Trimesh, trimesh.util.concatenate(parts))
     info = {
         "up": "z" if UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z else "y",
         "meters_per_unit": float(UsdGeom.GetStageMetersPerUnit(stage)),
@@ -291,6 +292,7 @@ def read_mesh(path: "str | Path", *, category: "Category | str" = Category.NONST
     conversion: dict[str, Any] = {"unit": unit, "scale": scale, "unit_source": scale_how}
     if up == "auto":
         prior = usd_info.get("up") or ("y" if path.suffix.lower() in (".glb", ".gltf") else "z")
+        scores: dict[str, float]
         if usd_info:
             chosen, how, scores = prior, "auto: stage upAxis", {}
         else:

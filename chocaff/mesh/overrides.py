@@ -60,8 +60,10 @@ class Rule:
         if self.kind == "faces":
             out["faces"] = ", ".join(f"{a}" if a == b else f"{a}-{b}" for a, b in self.ranges)
         elif self.kind == "box":
+            assert self.box_min is not None and self.box_max is not None  # parse_rules sets a box rule's corners
             out["box"] = {"min": list(self.box_min), "max": list(self.box_max)}
         else:
+            assert self.point is not None and self.normal is not None  # ... and a plane rule's point and normal
             out["plane"] = {"point": list(self.point), "normal": list(self.normal)}
         return out
 
@@ -114,7 +116,7 @@ def _vec(value: Any, where: str, path: Path, *, nonzero: bool = False) -> tuple[
     v = tuple(float(x) for x in value) if numbers else ()
     if len(v) != 3 or not np.isfinite(v).all() or (nonzero and not any(v)):
         raise ChocaffError(f"{where}: expected three finite numbers, got {value!r}", path)
-    return v  # type: ignore[return-value]
+    return v
 
 
 def parse_rules(data: Any, path: Path) -> tuple[Rule, ...]:
@@ -176,7 +178,8 @@ def select(rule: Rule, mesh: trimesh.Trimesh, path: "Path | None" = None) -> np.
     c = mesh.triangles_center
     if rule.kind == "box":
         return np.all((c >= np.asarray(rule.box_min)) & (c <= np.asarray(rule.box_max)), axis=1)
-    normal = np.asarray(rule.normal) / np.linalg.norm(rule.normal)
+    normal = np.asarray(rule.normal, dtype=np.float64)
+    normal = normal / np.linalg.norm(normal)
     return (c - np.asarray(rule.point)) @ normal >= 0
 
 

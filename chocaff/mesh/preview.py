@@ -89,9 +89,10 @@ def render_views(lm: LabelledMesh, *, size: int = 320, platform: str = "auto") -
         for title, az, el in VIEWS:
             pose = look_at_camera_from_mesh(centre, az, el, distance)
             res = renderer.render([RenderItem(key="preview", mesh=lm, camera_from_mesh=pose)])
-            shade = _shade(res.depth, intr.fx, intr.fy, intr.cx, intr.cy)
-            rgb = lut[res.labels] * shade[..., None]
-            rgb[res.labels == 0] = BACKGROUND
+            labels = res.need("labels")
+            shade = _shade(res.need("depth"), intr.fx, intr.fy, intr.cx, intr.cy)
+            rgb = lut[labels] * shade[..., None]
+            rgb[labels == 0] = BACKGROUND
             out.append((title, np.clip(rgb + 0.5, 0, 255).astype(np.uint8)))
     finally:
         renderer.close()

@@ -280,7 +280,7 @@ def open_layer(path: "str | Path"):
             layer.Reload(force=True)
         else:
             layer = Sdf.Layer.FindOrOpen(str(path))
-    except Exception as exc:  # pxr raises Tf.ErrorException
+    except Exception as exc:  # noqa: BLE001 - pxr raises Tf.ErrorException
         raise ChocaffError(f"cannot read USD ({' '.join(str(exc).split())[:200]})", path) from None
     if layer is None:
         raise ChocaffError("cannot read USD", path)
@@ -441,7 +441,8 @@ def read_labelled_usd(path: "str | Path") -> LabelledMesh:
     material = meta.get("material")
     if isinstance(material, dict) and isinstance(mesh.visual, trimesh.visual.TextureVisuals):
         rgb = [float(c) for c in material.get("base_color", [0.8] * 3)][:3]
-        mesh.visual.material = trimesh.visual.material.PBRMaterial(
+        # trimesh's attribute type is inferred from its __init__ (SimpleMaterial); any Material works
+        mesh.visual.material = trimesh.visual.material.PBRMaterial(  # type: ignore[assignment]
             baseColorFactor=[*rgb, float(material.get("opacity", 1.0))],
             metallicFactor=float(material.get("metallic", 0.0)),
             roughnessFactor=float(material.get("roughness", 0.5)),
