@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from chocaff._compat import renamed
+from chocaff.core.vectors import vec3
 from chocaff.hands.contact import SKINNED_RULE
 from chocaff.hands.model import DIGITS, Digit, DigitSkin, HandMesh, HandModel, HandPose, unit
 
@@ -89,24 +90,24 @@ def _radii(verts: np.ndarray, seg: np.ndarray, joints: np.ndarray, first: int) -
         near = np.abs(t - (0.0 if j < 3 else 1.0)) < 0.3
         sel = d[near] if near.any() else d
         out.append(float(np.quantile(sel, 0.1)))
-    return tuple(out)  # type: ignore[return-value]
+    return out[0], out[1], out[2], out[3]
 
 
 def _digit(name: str, joints: np.ndarray, axis: np.ndarray, radii, **limits) -> Digit:
-    lengths = tuple(float(np.linalg.norm(joints[i + 1] - joints[i])) for i in range(3))
+    lengths = vec3(np.linalg.norm(joints[i + 1] - joints[i]) for i in range(3))
     return Digit(
         name=name,
-        base=tuple(float(c) for c in joints[0]),
-        direction=tuple(float(c) for c in unit(joints[1] - joints[0])),
-        axis=tuple(float(c) for c in unit(axis)),
-        lengths=lengths,  # type: ignore[arg-type]
+        base=vec3(joints[0]),
+        direction=vec3(unit(joints[1] - joints[0])),
+        axis=vec3(unit(axis)),
+        lengths=lengths,
         radii=radii,
-        rest_joints=tuple(tuple(float(c) for c in p) for p in joints),
+        rest_joints=tuple(vec3(p) for p in joints),
         **limits,
     )
 
 
-def _flexion_axis(direction: np.ndarray, toward: np.ndarray) -> np.ndarray:
+def _flexion_axis(direction: np.ndarray, toward: np.ndarray | tuple[float, float, float]) -> np.ndarray:
     """The axis about which `direction` turns toward `toward` (made perpendicular to it)."""
     d = unit(direction)
     m = np.asarray(toward, dtype=np.float64) - (np.asarray(toward) @ d) * d
@@ -138,7 +139,7 @@ def anatomical_hand() -> AnatomicalHand:
                       lower=(-0.3, -0.2, -0.2), upper=UPPER["thumb"], rates=(1.0, 0.7, 0.9), start=(-0.2, 0.0, 0.0))
     elbow = asset["elbow"].astype(np.float64)
     return AnatomicalHand(digits=tuple(digits), thumb_variants=(adducted,),
-                          forearm=tuple(float(c) for c in unit(elbow)), elbow_at=float(np.linalg.norm(elbow)))
+                          forearm=vec3(unit(elbow)), elbow_at=float(np.linalg.norm(elbow)))
 
 
 def skinned_mesh(model: HandModel, pose: HandPose) -> HandMesh:
@@ -149,8 +150,7 @@ def skinned_mesh(model: HandModel, pose: HandPose) -> HandMesh:
     mats = [np.eye(4)]
     for digit, angles in zip(model.posed_digits(pose), pose.angles):
         mats.extend(digit.link_transforms(angles))
-    mats = np.stack(mats)  # (16, 4, 4)
-    blend = np.einsum("vs,sij->vij", w, mats)
+    blend = np.einsum("vs,sij->vij", w, np.stack(mats))  # mats: (16, 4, 4)
     posed = np.einsum("vij,vj->vi", blend[:, :3, :3], verts) + blend[:, :3, 3]
     part, tips, regions = _markers()
     return HandMesh(posed, asset["faces"].astype(np.int64), tips, part, regions)
@@ -184,7 +184,7 @@ def _digit_vertices(k: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     k moves (any weight on its links)."""
     asset = read_asset()
     w = asset["weights"].astype(np.float64)
-    cols = [0, 1 + 3 * k, 2 + 3 * k, 3 + 3 * k]
+    cols = np.array([0, 1 + 3 * k, 2 + 3 * k, 3 + 3 * k])
     mine = np.nonzero(w[:, cols[1:]].sum(axis=1) > 0.05)[0]
     ww = w[np.ix_(mine, cols)]
     ww /= ww.sum(axis=1, keepdims=True)

@@ -18,6 +18,7 @@ import math
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -136,7 +137,7 @@ def write_tables(out: Path, rows: list[dict], model: HandModel, extra: dict | No
     """The three CHOC-layout tables of a grasp folder (written after its meshes, so an interrupted build keeps
     the previous tables)."""
     rows.sort(key=lambda r: r["id"])
-    hand = {"hand_length_m": _r(model.hand_length, 4), "forearm_length_m": _r(model.elbow_at, 3),
+    hand: dict[str, Any] = {"hand_length_m": _r(model.hand_length, 4), "forearm_length_m": _r(model.elbow_at, 3),
             "arm_length_m": _r(model.arm_length, 3)}
     if model.description is not None:
         hand["model"] = model.description

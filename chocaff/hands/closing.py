@@ -16,6 +16,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
+from chocaff.core.vectors import vec3
 from chocaff.hands.model import DIGITS, HandModel, HandPose, digit_samples
 
 CONTACT_GAP = 0.0007  # links stop this far from the surface
@@ -52,7 +53,8 @@ def to_object(rot: np.ndarray, wrist: np.ndarray, pts: np.ndarray) -> np.ndarray
     return pts @ rot.T + wrist
 
 
-def approach(prox: Proximity, rot: np.ndarray, start: np.ndarray, direction: np.ndarray, pts: np.ndarray, radii: np.ndarray) -> np.ndarray | None:
+def approach(prox: Proximity, rot: np.ndarray, start: np.ndarray, direction: np.ndarray, pts: np.ndarray,
+             radii: np.ndarray) -> np.ndarray | None:
     """Sphere-trace the rigid point set along `direction` until its closest point is PALM_GAP away."""
     base = to_object(rot, start, pts)
     s = 0.0
@@ -98,7 +100,7 @@ def close_digit(prox, rot, wrist, digit, obstacles=None, start=None, body=None, 
             theta = trial
             break
     else:
-        return tuple(float(a) for a in theta), False, False
+        return vec3(theta), False, False
     active = np.ones(3, bool)
     lever = float(sum(digit.lengths)) * float(rates.sum())
     min_step = math.radians(0.6)
@@ -139,7 +141,7 @@ def close_digit(prox, rot, wrist, digit, obstacles=None, start=None, body=None, 
         else:
             theta = trial
             clear_now = clear
-    return tuple(float(a) for a in theta), touched, True
+    return vec3(theta), touched, True
 
 
 class PalmBody:

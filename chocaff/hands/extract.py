@@ -140,7 +140,7 @@ def write_asset(source: Path, out: Path = ASSET, info_out: Path = ASSET_INFO) ->
 
     arrays, info = extract(_read_sources(Path(source)))
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    np.savez_compressed(buf, **arrays)  # type: ignore[arg-type]  # array names only (the stub fears a key named allow_pickle)
     write_bytes(out, buf.getvalue())
     write_json(info_out, info)
     return info

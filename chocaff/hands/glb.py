@@ -38,7 +38,8 @@ def encode_glb(vertices: np.ndarray, faces: np.ndarray, base_color, *, name: str
         "materials": [
             {
                 "name": "skin",
-                "pbrMetallicRoughness": {"baseColorFactor": [round(r, 6), round(g, 6), round(b, 6), 1.0], "metallicFactor": 0.0, "roughnessFactor": 0.6},
+                "pbrMetallicRoughness": {"baseColorFactor": [round(r, 6), round(g, 6), round(b, 6), 1.0], "metallicFactor": 0.0,
+                                         "roughnessFactor": 0.6},
                 "doubleSided": False,
             }
         ],

@@ -24,7 +24,7 @@ from typing import Any
 
 import trimesh
 
-from chocaff.choc.tables import (ANGLE_TABLE, DEFAULT_SKIN_TONE, GRASP_TABLE, OBJECT_MAP, Grasp,  # noqa: F401
+from chocaff.choc.tables import (ANGLE_TABLE, DEFAULT_SKIN_TONE, GRASP_TABLE, OBJECT_MAP, Grasp,  # noqa: F401 - re-exported
                                   grasps_dir, read_grasp_table, parse_grasp_table)
 from chocaff.core.errors import ChocaffError
 from chocaff.core.jsonio import read_json
@@ -79,7 +79,7 @@ def grasp_extras(root: str | Path | None = None) -> dict[int, dict[str, Any]]:
     """The raw rows of a grasp table by id (bundled rows carry fingertip vertex ids, forearm direction, ...)."""
     folder = grasps_dir(root)
     raw = read_json(folder / TABLE_NAME, "grasp table")
-    rows = raw.get("grasps") if isinstance(raw, dict) else raw
+    rows = raw.get("grasps", []) if isinstance(raw, dict) else raw  # checked by read_grasp_table first
     return {int(r.get("id", r.get("grasp_id"))): r for r in rows}
 
 

@@ -181,7 +181,7 @@ class HandPose:
 
     @staticmethod
     def open(model: HandModel) -> HandPose:
-        return HandPose(tuple(tuple(d.start) for d in model.digits))
+        return HandPose(tuple(d.start for d in model.digits))
 
 
 # ----------------------------------------------------------------------------------------------
@@ -238,7 +238,7 @@ class HandMesh:
     vertices: np.ndarray  # (n, 3) float64
     faces: np.ndarray  # (m, 3) int64
     fingertips: tuple[int, ...]  # pad vertex per digit, DIGITS order
-    part: np.ndarray = field(repr=False, default=None)  # (n,) 0 palm, 1 arm, 2..6 digits
+    part: np.ndarray = field(repr=False)  # (n,) 0 palm, 1 arm, 2..6 digits
     tip_regions: tuple[np.ndarray, ...] = field(repr=False, default=())  # distal hemisphere vertices per digit
 
 

@@ -112,7 +112,7 @@ def placements(model: HandModel, shape: Shape, grasp_type: str, tilts: tuple[flo
     out: list[Placement] = []
     cat = shape.category
     if cat is Category.BOX:
-        azimuths = (0.0, math.pi, 0.5 * math.pi, -0.5 * math.pi)
+        azimuths: tuple[float, ...] = (0.0, math.pi, 0.5 * math.pi, -0.5 * math.pi)
     elif shape.has_handle:
         azimuths = (-0.5 * math.pi, 0.5 * math.pi, math.pi, 0.75 * math.pi, -0.75 * math.pi)
     else:  # a surface of revolution: the azimuth hardly matters
@@ -120,7 +120,7 @@ def placements(model: HandModel, shape: Shape, grasp_type: str, tilts: tuple[flo
     if grasp_type in ("natural", "bottom"):
         if cat is Category.STEM:
             stem = _stem_range(shape)
-            heights = (
+            heights: tuple[float, ...] = (
                 (0.5 * (stem[0] + stem[1]), stem[0] + 0.7 * (stem[1] - stem[0]))
                 if grasp_type == "bottom"
                 else (
@@ -143,7 +143,7 @@ def placements(model: HandModel, shape: Shape, grasp_type: str, tilts: tuple[flo
                     out.append(_wrap_placement(model, shape, phi, h, beta, f"{grasp_type} phi={phi:.2f} h={h:.3f} beta={beta:.2f}"))
     elif grasp_type == "top":
         if cat is Category.BOX:
-            tops = (0.5 * math.pi, 0.0, -0.5 * math.pi, math.pi)
+            tops: tuple[float, ...] = (0.5 * math.pi, 0.0, -0.5 * math.pi, math.pi)
         elif shape.has_handle:
             tops = (0.5 * math.pi, -0.5 * math.pi, math.pi, 0.0)
         else:
@@ -170,7 +170,7 @@ def extra_placements(model: HandModel, shape: Shape, grasp_type: str) -> list[Pl
     out: list[Placement] = []
     azimuths = tuple(i * math.pi / 4 for i in range(-4, 4))
     if grasp_type in ("natural", "bottom"):
-        fr = (0.15, 0.25, 0.35) if grasp_type == "bottom" else (0.4, 0.5, 0.6, 0.7, 0.8)
+        fr: tuple[float, ...] = (0.15, 0.25, 0.35) if grasp_type == "bottom" else (0.4, 0.5, 0.6, 0.7, 0.8)
         if shape.category is Category.STEM:
             stem = _stem_range(shape)
             fr = tuple((stem[1] + f * (H - stem[1])) / H for f in ((0.05, 0.15, 0.25) if grasp_type == "bottom"

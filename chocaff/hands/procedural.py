@@ -207,7 +207,7 @@ def _superellipse(psi: np.ndarray, e: float) -> tuple[np.ndarray, np.ndarray]:
     return np.sign(c) * np.abs(c) ** e, np.sign(s) * np.abs(s) ** e
 
 
-def palm_mesh(model: ProceduralHand, n_lat: int = 12, n_around: int = 20):
+def palm_mesh(model: ProceduralHand, n_lat: int = 12, n_around: int = 20) -> tuple[np.ndarray, np.ndarray]:
     """Boxy superellipsoid palm, long axis x, width tapering from wrist to knuckles."""
     a = 0.5 * (model.palm_x1 - model.palm_x0)
     cx = 0.5 * (model.palm_x1 + model.palm_x0)
@@ -232,7 +232,7 @@ def palm_mesh(model: ProceduralHand, n_lat: int = 12, n_around: int = 20):
     return verts, np.concatenate(faces)
 
 
-def arm_mesh(model: ProceduralHand, pose: HandPose, n_around: int = 16):
+def arm_mesh(model: ProceduralHand, pose: HandPose, n_around: int = 16) -> tuple[np.ndarray, np.ndarray]:
     """Forearm and upper arm swept from the wrist along `arm_direction`, open nowhere (end caps)."""
     d = arm_direction(pose)
     # section frame: width along the hand's y (made orthogonal to d), thickness completes it
