@@ -22,8 +22,8 @@ try:  # the model/metrics work without torch; only the Dataset needs it
     import torch
     from torch.utils.data import Dataset as _TorchDataset
 except ImportError:  # pragma: no cover - exercised only without the [train] extra
-    torch = None
-    _TorchDataset = object
+    torch = None  # type: ignore[assignment]  # mypy checks with torch installed; this runs without it
+    _TorchDataset = object  # type: ignore[misc, assignment]  # without torch: a plain base class
 
 #: Thesis crop window side (pixels of the original frame) before resizing to the network input.
 THESIS_CROP = 480
@@ -114,7 +114,7 @@ class AffordanceDataset(_TorchDataset):
     def __getitem__(self, i: int) -> dict:
         v = self.view(i)
         rgb, label = v.rgb, v.label
-        if not self.full_frame:
+        if not self.full_frame and self.size is not None:  # size is None only with full_frame (__init__)
             rgb = resize(rgb, (self.size, self.size), nearest=False)
             label = resize(label, (self.size, self.size), nearest=True)
         if self.train:

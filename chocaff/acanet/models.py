@@ -57,7 +57,7 @@ class Encoder(nn.Module):
             if path.is_file():
                 try:
                     net.load_state_dict(torch.load(path, map_location="cpu", weights_only=True))
-                except Exception as exc:  # a truncated download, a foreign file
+                except Exception as exc:  # noqa: BLE001 - a truncated download, a foreign file
                     from chocaff.core.errors import ChocaffError
 
                     raise ChocaffError(f"cannot load ResNet-18 ImageNet weights ({exc.__class__.__name__})", path) from None
@@ -143,13 +143,15 @@ def _init_decoder(modules: "list[nn.Module]", heads: "list[nn.Conv2d]") -> None:
         for m in root.modules():
             if isinstance(m, nn.Conv2d) and id(m) not in head_ids:
                 nn.init.kaiming_uniform_(m.weight, mode="fan_in", nonlinearity="relu")
-                nn.init.zeros_(m.bias)
+                if m.bias is not None:  # a bias-free conv (before a BN) has none to zero
+                    nn.init.zeros_(m.bias)
             elif isinstance(m, nn.BatchNorm2d):
                 nn.init.ones_(m.weight)
                 nn.init.zeros_(m.bias)
     for h in heads:
         nn.init.xavier_uniform_(h.weight)
-        nn.init.zeros_(h.bias)
+        if h.bias is not None:
+            nn.init.zeros_(h.bias)
 
 
 class ACANet(nn.Module):

@@ -192,7 +192,7 @@ def read_checkpoint(path: "str | Path", map_location: "str | torch.device" = "cp
     except pickle.UnpicklingError:
         raise ChocaffError("refused: the checkpoint holds Python objects other than tensors and plain data "
                            "(loading it could run code); chocaff checkpoints never do", path) from None
-    except Exception as exc:  # torch raises many types for broken files
+    except Exception as exc:  # noqa: BLE001 - torch raises many types for broken files
         raise ChocaffError(f"cannot read checkpoint ({exc.__class__.__name__})", path) from None
     if not isinstance(ck, dict) or "model" not in ck or not isinstance(ck.get("config"), dict):
         raise ChocaffError("not a chocaff checkpoint (no model/config)", path)
@@ -266,7 +266,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, echo: Callable[[str], None]
 
     model = build_model(cfg.model, pretrained=cfg.pretrained and start is None).to(device)
     opt = torch.optim.SGD(model.parameters(), lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
-    state = {"epoch": 0, "step": 0, "best_miou": -math.inf, "best_epoch": -1, "bad_lr": 0, "bad_stop": 0,
+    state: dict[str, Any] = {"epoch": 0, "step": 0, "best_miou": -math.inf, "best_epoch": -1, "bad_lr": 0, "bad_stop": 0,
              "lr": cfg.lr, "log": []}
     if start is not None:
         model.load_state_dict(start["model"])
