@@ -81,7 +81,7 @@ def refusal(n_faces: int = 2_000_896) -> float:
         path = Path(tmp) / "scan.ply"
         _binary_ply(path, n_faces)
         import chocaff.mesh.labeller  # import time (trimesh, embree) is not the refusal's
-        import chocaff.mesh.meshio  # noqa: F401
+        import chocaff.mesh.meshio  # noqa: F401 - (the same)
 
         t0 = time.perf_counter()
         try:

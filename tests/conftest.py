@@ -63,8 +63,8 @@ def pytest_configure(config) -> None:
     training are separate commands).
     """
     try:
-        import torch  # noqa: F401
-        import torchvision  # noqa: F401
+        import torch  # noqa: F401 - imported for its load order (docstring)
+        import torchvision  # noqa: F401 - (the same)
     except ImportError:
         pass  # the [train] extra is missing: its tests skip (and fail under CI=true)
 
