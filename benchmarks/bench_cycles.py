@@ -27,11 +27,11 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 sys.path.insert(0, str(HERE.parent))
 
-from chocaff.core.camera import CHOC_INTRINSICS  # noqa: E402
-from chocaff.render.cycles import CyclesOptions  # noqa: E402
-from chocaff.render.config import RenderConfig  # noqa: E402
-from chocaff.render.inputs import resolve_inputs  # noqa: E402
-from chocaff.render.job import NewFrameJob  # noqa: E402
+from chocaff.core.camera import CHOC_INTRINSICS
+from chocaff.render.cycles import CyclesOptions
+from chocaff.render.config import RenderConfig
+from chocaff.render.inputs import resolve_inputs
+from chocaff.render.job import NewFrameJob
 
 
 def _hwm_mib(pid: int) -> float:

@@ -96,13 +96,15 @@ def _init_decoder(modules: "list[nn.Module]", heads: "list[nn.Conv2d]") -> None:
         for m in root.modules():
             if isinstance(m, nn.Conv2d) and id(m) not in head_ids:
                 nn.init.kaiming_uniform_(m.weight, mode="fan_in", nonlinearity="relu")
-                nn.init.zeros_(m.bias)
+                if m.bias is not None:  # a bias-free conv (before a BN) has none to zero
+                    nn.init.zeros_(m.bias)
             elif isinstance(m, nn.BatchNorm2d):
                 nn.init.ones_(m.weight)
                 nn.init.zeros_(m.bias)
     for h in heads:
         nn.init.xavier_uniform_(h.weight)
-        nn.init.zeros_(h.bias)
+        if h.bias is not None:
+            nn.init.zeros_(h.bias)
 
 
 class ACANet(nn.Module):

@@ -205,7 +205,7 @@ def read_checkpoint(path: "str | Path", map_location: "str | torch.device" = "cp
     except pickle.UnpicklingError:
         raise ChocaffError("refused: the checkpoint holds Python objects other than tensors and plain data "
                            "(loading it could run code); chocaff checkpoints never do", path) from None
-    except Exception as exc:  # torch raises many types for broken files
+    except Exception as exc:  # noqa: BLE001 - torch raises many types for broken files
         raise ChocaffError(f"cannot read checkpoint ({exc.__class__.__name__})", path) from None
     if not isinstance(ck, dict) or "model" not in ck or not isinstance(ck.get("config"), dict):
         raise ChocaffError("not a chocaff checkpoint (no model/config)", path)
@@ -296,7 +296,7 @@ def train(cfg: TrainConfig, *, resume: bool = False, echo: Callable[[str], None]
     model = model.to(device)
     trainable = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.SGD(trainable, lr=cfg.lr, momentum=cfg.momentum, weight_decay=cfg.weight_decay)
-    state = {"epoch": 0, "step": 0, "best_miou": -math.inf, "best_epoch": -1, "bad_lr": 0, "bad_stop": 0,
+    state: dict[str, Any] = {"epoch": 0, "step": 0, "best_miou": -math.inf, "best_epoch": -1, "bad_lr": 0, "bad_stop": 0,
              "lr": cfg.lr, "log": []}
     if start is not None:
         apply_weights(model, start["model"], cfg, out / "last.pt")
