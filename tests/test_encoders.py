@@ -17,11 +17,11 @@ import pytest
 torch = pytest.importorskip("torch")
 timm = pytest.importorskip("timm")
 
-from chocaff.acanet.augment import normalise, resize  # noqa: E402
-from chocaff.acanet.encoders import LITE0_SHA256, lite0_weights_file, read_lite0_imagenet  # noqa: E402
-from chocaff.acanet.models import ACANet, RN18U  # noqa: E402
-from chocaff.core.errors import ChocaffError  # noqa: E402
-from chocaff.core.images import read_image  # noqa: E402
+from chocaff.acanet.augment import normalise, resize
+from chocaff.acanet.encoders import LITE0_SHA256, lite0_weights_file, read_lite0_imagenet
+from chocaff.acanet.models import ACANet, RN18U
+from chocaff.core.errors import ChocaffError
+from chocaff.core.images import read_image
 
 pytestmark = pytest.mark.train
 PHOTOS = Path(__file__).parent / "data" / "imagenet"

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import warnings
 from pathlib import Path
+from typing import cast
 
 import torch
 from torch import nn
@@ -46,7 +47,7 @@ def imagenet_weights_file() -> Path:
 def _read_tensors(path: Path, what: str) -> dict[str, torch.Tensor]:
     try:
         sd = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # a truncated download, a foreign file, a pickle with code in it
+    except Exception as exc:  # noqa: BLE001 - a truncated download, a foreign file, a pickle with code in it
         raise ChocaffError(f"cannot load {what} ({exc.__class__.__name__})", path) from None
     if not isinstance(sd, dict) or not all(isinstance(v, torch.Tensor) for v in sd.values()):
         raise ChocaffError(f"{what}: not a state dict of tensors", path)
@@ -64,6 +65,13 @@ class StagedEncoder(nn.Module):
 
     channels: tuple[int, ...] = ()
     frozen = 0
+    pretrained_loaded = False
+    weights_sha256 = ""
+    l0: nn.Module
+    l1: nn.Module
+    l2: nn.Module
+    l3: nn.Module
+    l4: nn.Module
 
     def stages(self) -> list[nn.Module]:
         return [self.l0, self.l1, self.l2, self.l3, self.l4]
@@ -186,12 +194,13 @@ class EfficientNetLite0Encoder(StagedEncoder):
             self.pretrained_loaded = True
             self.weights_sha256 = LITE0_SHA256
         ends = LITE0_STAGE_ENDS
-        blocks = list(net.blocks)
-        self.l0 = nn.Sequential(net.conv_stem, net.bn1, *blocks[: ends[0] + 1])
+        blocks: list[nn.Module] = list(cast(nn.Sequential, net.blocks))
+        stem: list[nn.Module] = [cast(nn.Module, net.conv_stem), cast(nn.Module, net.bn1)]
+        self.l0 = nn.Sequential(*stem, *blocks[: ends[0] + 1])
         self.l1, self.l2, self.l3, self.l4 = (nn.Sequential(*blocks[a + 1 : b + 1]) for a, b in zip(ends, ends[1:]))
 
 
-def build_encoder(name: str, pretrained: bool = False) -> nn.Module:
+def build_encoder(name: str, pretrained: bool = False) -> StagedEncoder:
     if name == "resnet18":
         return ResNet18Encoder(pretrained)
     if name == "efficientnet-lite0":

@@ -154,7 +154,7 @@ class RN18U(nn.Module):
         return {"affordance": self.tail(f, l1, l0)}
 
 
-def build_model(name: str, *, pretrained: bool = False, encoder: str = "resnet18") -> nn.Module:
+def build_model(name: str, *, pretrained: bool = False, encoder: str = "resnet18") -> "ACANet | RN18U":
     if name == "acanet":
         return ACANet(pretrained, encoder=encoder)
     if name == "rn18u":
