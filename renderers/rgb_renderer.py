@@ -90,10 +90,18 @@ class RgbRenderer:
         if s.texture is not None:
             texture = pr.Texture(source=np.ascontiguousarray(s.texture), source_channels="RGB",
                                  sampler=pr.Sampler(wrapS=10497, wrapT=10497))  # GL_REPEAT
+        normal = mr = None
+        if s.normal_texture is not None:  # a scan's maps (tangent space; roughness in G, as glTF keeps it)
+            normal = pr.Texture(source=np.ascontiguousarray(s.normal_texture), source_channels="RGB")
+        if s.roughness_texture is not None:
+            g = np.asarray(s.roughness_texture, np.uint8)
+            mr = pr.Texture(source=np.ascontiguousarray(np.stack([g, g, np.full_like(g, 255)], axis=-1)),
+                            source_channels="RGB")
         mat = pr.MetallicRoughnessMaterial(
             baseColorFactor=[*map(float, s.base_colour), float(s.alpha)], metallicFactor=float(s.metallic),
-            roughnessFactor=float(s.roughness), alphaMode="BLEND" if s.blend else "OPAQUE", doubleSided=True,
-            baseColorTexture=texture)
+            roughnessFactor=1.0 if mr is not None else float(s.roughness),
+            alphaMode="BLEND" if s.blend else "OPAQUE", doubleSided=True,
+            baseColorTexture=texture, normalTexture=normal, metallicRoughnessTexture=mr)
         tri = item.mesh
         if s.smooth and texture is None and s.kind != "skin":  # skin: the grasp mesh's own normals
             tri = tri.smooth_shaded if hasattr(tri, "smooth_shaded") else tri

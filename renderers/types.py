@@ -47,6 +47,8 @@ class Surface:
     texture: np.ndarray | None = None  # (H, W, 3) uint8 sRGB base colour on the mesh's UVs (mesh.visual.uv)
     ior: float = 1.5
     tint: tuple[float, float, float] = (0.8, 0.8, 0.8)  # the material's own base colour (glass keeps its tint)
+    normal_texture: np.ndarray | None = None  # (H, W, 3) uint8 tangent-space normal map on the same UVs (scans)
+    roughness_texture: np.ndarray | None = None  # (H, W) uint8 linear roughness on the same UVs (scans)
 
 
 @dataclass(frozen=True)

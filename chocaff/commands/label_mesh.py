@@ -157,6 +157,13 @@ def label_one(source: Path, *, category: str, object_id: int | None, up: str, un
     return lm, result.method, loaded
 
 
+def _maps(lm) -> list[str]:
+    """The texture roles a labelled mesh carries (written beside its USD)."""
+    from chocaff.mesh.textures import maps_of
+
+    return sorted(maps_of(lm.mesh))
+
+
 def register(app: typer.Typer) -> None:
     @app.command("label-mesh")
     def label_mesh(
@@ -218,8 +225,8 @@ def register(app: typer.Typer) -> None:
             for job, lm, method, loaded, png, seconds, assigned in prepared:
                 from chocaff.mesh.usd_io import write_labelled_usd
 
-                write_labelled_usd(job.usd, lm, source_name=job.source.name, source_sha256=loaded.sha256, method=method)
-                written.append(job.usd)
+                written.extend(write_labelled_usd(job.usd, lm, source_name=job.source.name,
+                                                  source_sha256=loaded.sha256, method=method))
                 if png is not None:
                     from chocaff.core.images import write_png
 
@@ -235,8 +242,10 @@ def register(app: typer.Typer) -> None:
                     share = 100 * areas[2] / max(areas[1] + areas[2], 1e-30)
                     conv = "" if not loaded.conversion.get("changed") else (
                         f", converted (up {loaded.conversion['up']}, scale {loaded.conversion['scale']:g})")
+                    maps = _maps(lm)
+                    tex = f", texture {'+'.join(maps)}" if maps else ""
                     typer.echo(f"{job.source} -> {job.usd}: {len(lm.mesh.faces)} faces, contain {share:.1f}% of area"
-                               f"{conv}, object id {lm.object_id}{' (assigned)' if assigned else ''} ({seconds:.1f} s)")
+                               f"{conv}{tex}, object id {lm.object_id}{' (assigned)' if assigned else ''} ({seconds:.1f} s)")
         except BaseException:
             for p in written:
                 p.unlink(missing_ok=True)

@@ -95,6 +95,7 @@ def _read_trimesh_file(path: Path) -> tuple[trimesh.Trimesh, str | None]:
         raise ChocaffError("no triangles in file (empty, or only points/lines)", path)
     if len(geoms) == 1:
         return geoms[0], None
+    # trimesh packs the parts' images (and plain colours) into one atlas, remapping their UVs
     # Merging parts keeps the geometry always; where trimesh cannot keep their UVs (texture + colour parts, or
     # an error), the loss is never silent: the warning is printed by label-mesh and recorded in the USD.
     try:
@@ -114,16 +115,23 @@ def _has_uv(meshes: "list[trimesh.Trimesh]") -> bool:
 
 
 def _read_usd_file(path: Path) -> tuple[trimesh.Trimesh, dict[str, Any]]:
-    """All Mesh prims of a USD stage in world space, with the stage's up axis and unit."""
+    """All Mesh prims of a USD stage in world space (with the maps of their UsdUVTexture shaders), with the
+    stage's up axis and unit."""
     from pxr import UsdGeom
 
     from chocaff.mesh import usd_io
+    from chocaff.mesh.textures import attach
 
     stage, _ = usd_io.open_stage(path)
-    parts, meta = [], {}
+    parts, meta, problems = [], {}, []
     for prim in stage.Traverse():
         if prim.IsA(UsdGeom.Mesh) and UsdGeom.Imageable(prim).ComputeVisibility() != UsdGeom.Tokens.invisible:
             m, _ = usd_io.mesh_from_usd_prim(UsdGeom.Mesh(prim), path, world=True)
+            if isinstance(m.visual, trimesh.visual.TextureVisuals):
+                maps, missing = usd_io.bound_maps(UsdGeom.Mesh(prim), path)
+                problems += missing
+                if maps:
+                    attach(m, m.visual.uv, maps)
             parts.append(m)
             if not meta:
                 custom = dict(prim.GetCustomData())
@@ -133,6 +141,7 @@ def _read_usd_file(path: Path) -> tuple[trimesh.Trimesh, dict[str, Any]]:
         raise ChocaffError("no Mesh prim with faces in USD stage", path)
     mesh = parts[0] if len(parts) == 1 else trimesh.util.concatenate(parts)
     info = {
+        "texture_problems": problems,
         "up": "z" if UsdGeom.GetStageUpAxis(stage) == UsdGeom.Tokens.z else "y",
         "meters_per_unit": float(UsdGeom.GetStageMetersPerUnit(stage)),
         "meta": meta,
@@ -280,6 +289,10 @@ def read_mesh(path: "str | Path", *, category: "Category | str" = Category.NONST
     else:
         mesh, merge_warning = _read_trimesh_file(path)
     validate_mesh(mesh, path)
+    from chocaff.mesh.textures import missing_maps, normalise
+
+    mesh = normalise(mesh)
+    map_problems = usd_info.get("texture_problems", []) if usd_info else missing_maps(path)
     meta = usd_info.get("meta", {})
     material = meta.get("material") if isinstance(meta.get("material"), dict) else _material_from_visual(mesh)
 
@@ -305,8 +318,9 @@ def read_mesh(path: "str | Path", *, category: "Category | str" = Category.NONST
     if chosen != "z":
         mesh = rotated(mesh, chosen)
     conversion["changed"] = bool(chosen != "z" or scale != 1.0)
-    if merge_warning:
-        conversion["warnings"] = [merge_warning]
+    warnings = ([merge_warning] if merge_warning else []) + list(map_problems)
+    if warnings:
+        conversion["warnings"] = warnings
     return LoadedMesh(mesh=mesh, path=path, sha256=sha256_file(path), conversion=conversion,
                       material=material, meta=meta, composed=usd_info.get("composed", {}))
 

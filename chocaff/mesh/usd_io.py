@@ -181,16 +181,77 @@ def _write_material(stage, root_path, mesh_prim, material: dict) -> None:
     shader.CreateInput("roughness", Sdf.ValueTypeNames.Float).Set(float(material.get("roughness", 0.5)))
     shader.CreateInput("metallic", Sdf.ValueTypeNames.Float).Set(float(material.get("metallic", 0.0)))
     shader.CreateInput("ior", Sdf.ValueTypeNames.Float).Set(float(material.get("ior", 1.5)))
+    maps = material.get("textures")
+    if isinstance(maps, dict) and maps:
+        _write_map_shaders(stage, mat, shader, maps)
     mat.CreateSurfaceOutput().ConnectToSource(shader.ConnectableAPI(), "surface")
     UsdShade.MaterialBindingAPI.Apply(mesh_prim).Bind(mat)
 
 
+#: How each map role feeds UsdPreviewSurface: (input, its type, UsdUVTexture output, scale/bias for normals).
+_MAP_INPUTS = {"base_color": ("diffuseColor", "Color3f", "rgb", None),
+               "normal": ("normal", "Normal3f", "rgb", ((2.0, 2.0, 2.0, 1.0), (-1.0, -1.0, -1.0, 0.0))),
+               "roughness": ("roughness", "Float", "r", None)}
+
+
+def _write_map_shaders(stage, mat, surface, maps: dict) -> None:
+    """UsdUVTexture shaders (the image beside the USD, read on the mesh's `st`) feeding the PreviewSurface."""
+    from pxr import Gf, Sdf, UsdShade
+
+    reader = UsdShade.Shader.Define(stage, mat.GetPath().AppendChild("st_reader"))
+    reader.CreateIdAttr("UsdPrimvarReader_float2")
+    reader.CreateInput("varname", Sdf.ValueTypeNames.Token).Set("st")
+    st = reader.CreateOutput("result", Sdf.ValueTypeNames.Float2)
+    for role in sorted(maps):
+        if role not in _MAP_INPUTS:
+            continue
+        name, type_name, channel, scale_bias = _MAP_INPUTS[role]
+        tex = UsdShade.Shader.Define(stage, mat.GetPath().AppendChild(f"{role}_texture"))
+        tex.CreateIdAttr("UsdUVTexture")
+        tex.CreateInput("file", Sdf.ValueTypeNames.Asset).Set(Sdf.AssetPath(f"./{maps[role]['file']}"))
+        tex.CreateInput("st", Sdf.ValueTypeNames.Float2).ConnectToSource(st)
+        tex.CreateInput("wrapS", Sdf.ValueTypeNames.Token).Set("repeat")
+        tex.CreateInput("wrapT", Sdf.ValueTypeNames.Token).Set("repeat")
+        tex.CreateInput("sourceColorSpace", Sdf.ValueTypeNames.Token).Set("sRGB" if role == "base_color" else "raw")
+        if scale_bias is not None:
+            tex.CreateInput("scale", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(*scale_bias[0]))
+            tex.CreateInput("bias", Sdf.ValueTypeNames.Float4).Set(Gf.Vec4f(*scale_bias[1]))
+        out = tex.CreateOutput(channel, Sdf.ValueTypeNames.Float3 if channel == "rgb" else Sdf.ValueTypeNames.Float)
+        surface.CreateInput(name, getattr(Sdf.ValueTypeNames, type_name)).ConnectToSource(out)
+
+
+def _write_maps(path: Path, meta: dict, mesh: trimesh.Trimesh) -> list[tuple[Path, bytes]]:
+    """The mesh's texture maps as PNG files beside `path` (returned, not yet written), recorded in the material
+    with their sha256 (`chocaff.mesh.textures`); a textured mesh without a material gets a plain white one."""
+    from chocaff.core.images import encode_png, sha256_bytes
+    from chocaff.mesh import textures
+
+    maps = textures.maps_of(mesh)
+    if not maps:
+        return []
+    material = meta.get("material") if isinstance(meta.get("material"), dict) else {
+        "kind": "plastic", "base_color": [1.0, 1.0, 1.0], "opacity": 1.0, "roughness": 0.5, "metallic": 0.0,
+        "ior": 1.5}
+    files, record = [], {}
+    for role in textures.ROLES:
+        if role not in maps:
+            continue
+        data = encode_png(maps[role])
+        name = textures.file_name(path, role)
+        h, w = maps[role].shape[:2]
+        record[role] = {"file": name, "sha256": sha256_bytes(data), "width": int(w), "height": int(h)}
+        files.append((path.parent / name, data))
+    meta["material"] = {**material, "textures": record}
+    return files
+
+
 def write_labelled_usd(
     path: "str | Path", lm: LabelledMesh, *, source_name: str, source_sha256: str, method: dict
-) -> None:
-    """Write `lm` as a labelled USD stage (.usda text or .usdc binary), atomically.
+) -> list[Path]:
+    """Write `lm` as a labelled USD stage (.usda text or .usdc binary), atomically; returns the files written
+    (the USD, then its texture maps: `<stem>.<role>.png` beside it, see `chocaff.mesh.textures`).
 
-    The file is written only when complete (chocaff.core.atomic), and its bytes depend
+    Each file is written only when complete (chocaff.core.atomic), and its bytes depend
     only on the inputs, so rebuilding the library gives identical files.
     """
     from pxr import Gf, Kind, Sdf, Usd, UsdGeom, Vt
@@ -203,6 +264,7 @@ def write_labelled_usd(
     if len(faces) == 0 or not np.isfinite(verts).all():
         raise ChocaffError("mesh has no faces or non-finite vertices; nothing to write", path)
     meta = build_meta(lm, source_name=source_name, source_sha256=source_sha256, method=method)
+    map_files = _write_maps(path, meta, mesh)
 
     stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.z)
@@ -252,9 +314,21 @@ def write_labelled_usd(
     um.GetPrim().SetCustomData(custom)
     root.GetPrim().SetCustomDataByKey("category", lm.category.label)
 
-    with atomic_path(path) as tmp:
-        if not stage.GetRootLayer().Export(str(tmp)):
-            raise ChocaffError("USD export failed", path)
+    written: list[Path] = []
+    try:
+        from chocaff.core.atomic import write_bytes
+
+        for file, data in map_files:  # the maps first: a USD on disk always finds its images
+            write_bytes(file, data)
+            written.append(file)
+        with atomic_path(path) as tmp:
+            if not stage.GetRootLayer().Export(str(tmp)):
+                raise ChocaffError("USD export failed", path)
+    except BaseException:
+        for file in written:
+            file.unlink(missing_ok=True)
+        raise
+    return [path, *written]
 
 
 # ----------------------------------------------------------------------------- reading
@@ -386,6 +460,56 @@ def mesh_from_usd_prim(usd_mesh, path: Path, *, world: bool = False) -> tuple[tr
     return mesh, owner
 
 
+def bound_maps(usd_mesh, path: Path) -> tuple[dict[str, np.ndarray], list[str]]:
+    """The texture maps of a Mesh prim's bound UsdPreviewSurface (role -> uint8 image: UsdUVTexture shaders on
+    diffuseColor, normal, roughness) and one line per map that is named but missing or unreadable."""
+    from pxr import UsdShade
+
+    from chocaff.core.images import check_pixel_budget
+    from chocaff.mesh.textures import _array
+
+    material, _ = UsdShade.MaterialBindingAPI(usd_mesh.GetPrim()).ComputeBoundMaterial()
+    if not material:
+        return {}, []
+    surface = material.ComputeSurfaceSource()[0]
+    if not surface:
+        return {}, []
+    maps: dict[str, np.ndarray] = {}
+    problems: list[str] = []
+    for role, (name, _t, _c, _sb) in _MAP_INPUTS.items():
+        inp = surface.GetInput(name)
+        if not inp or not inp.HasConnectedSource():
+            continue
+        source = inp.GetConnectedSource()[0]
+        tex = UsdShade.Shader(source.GetPrim())
+        if not tex or tex.GetIdAttr().Get() != "UsdUVTexture":
+            continue
+        file_input = tex.GetInput("file")
+        asset = file_input.Get() if file_input else None
+        if asset is None or not asset.path:
+            continue
+        image = Path(asset.resolvedPath or (Path(path).parent / asset.path))
+        try:
+            from PIL import Image
+
+            check_pixel_budget(image)
+            with Image.open(image) as im:
+                arr = _array(im, "RGB" if role != "roughness" else "L")
+        except Exception as exc:  # noqa: BLE001 - a missing file or one PIL cannot decode
+            why = "is missing" if not image.is_file() else f"cannot be read ({type(exc).__name__})"
+            problems.append(f"{role.replace('_', ' ')} texture {image} {why}; the mesh is drawn without it")
+            continue
+        maps[role] = arr
+    return maps, problems
+
+
+def texture_problems(path: "str | Path") -> list[str]:
+    """The lines `bound_maps` reports for a labelled USD file (empty when every map it names reads)."""
+    path = Path(path)
+    stage, _layer = open_stage(path)
+    return bound_maps(_find_label_mesh(stage, path), path)[1]
+
+
 def read_labelled_usd(path: "str | Path") -> LabelledMesh:
     """Read a labelled USD file (as written by write_labelled_usd, or any stage whose
     mesh has an `affordance` face partition) into a LabelledMesh; meta = customData."""
@@ -435,7 +559,12 @@ def read_labelled_usd(path: "str | Path") -> LabelledMesh:
     name = str(meta.get("name") or usd_mesh.GetPrim().GetParent().GetName())
 
     material = meta.get("material")
-    if isinstance(material, dict) and isinstance(mesh.visual, trimesh.visual.TextureVisuals):
+    maps = bound_maps(usd_mesh, path)[0] if isinstance(mesh.visual, trimesh.visual.TextureVisuals) else {}
+    if maps:  # a scan's own maps (a missing one is reported by `texture_problems`, and not drawn)
+        from chocaff.mesh.textures import attach
+
+        attach(mesh, mesh.visual.uv, maps)
+    elif isinstance(material, dict) and isinstance(mesh.visual, trimesh.visual.TextureVisuals):
         rgb = [float(c) for c in material.get("base_color", [0.8] * 3)][:3]
         mesh.visual.material = trimesh.visual.material.PBRMaterial(
             baseColorFactor=[*rgb, float(material.get("opacity", 1.0))],

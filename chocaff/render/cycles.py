@@ -146,6 +146,10 @@ def mesh_record(item: FrameMesh, name: str, surfaces: "SurfaceCache") -> tuple[d
         rec["uv"] = f"{name}_uv"
         images[f"{name}_texture.png"] = surface.texture
         rec["material"]["texture"] = f"{name}_texture.png"
+        for role, image in (("normal", surface.normal_texture), ("roughness", surface.roughness_texture)):
+            if image is not None:  # a scan's own maps, on the same UVs (non-colour data in Blender)
+                images[f"{name}_{role}.png"] = image if image.ndim == 3 else np.repeat(image[:, :, None], 3, axis=2)
+                rec["material"][f"{role}_texture"] = f"{name}_{role}.png"
     if item.appearance is not None:
         arr, materials, imgs = appearance_materials(item, name)
         arrays.update(arr)

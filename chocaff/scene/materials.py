@@ -129,10 +129,32 @@ def box_projected_uv(mesh: trimesh.Trimesh, tile_m: float = TEXTURE_TILE_M) -> t
     return m
 
 
+def scan_surface(mesh: trimesh.Trimesh, material: Mapping[str, Any] | None) -> Surface | None:
+    """The Surface of a scan's own texture (`chocaff.mesh.textures`: base colour, and normal and roughness maps
+    where present, on the mesh's UVs), or None when the material names no texture or the mesh carries none
+    (a missing file: `chocaff.mesh.usd_io.texture_problems` said so when the run started)."""
+    from chocaff.mesh.textures import maps_of
+
+    if not isinstance((material or {}).get("textures"), dict):
+        return None
+    maps = maps_of(mesh)
+    if "base_color" not in maps:
+        return None
+    p = material_params(material)
+    return Surface(kind=p["kind"], base_colour=(1.0, 1.0, 1.0), alpha=float(p["alpha"]),
+                   roughness=float(p["roughness"]), metallic=float(p["metallic"]), blend=bool(p["blend"]),
+                   smooth=True, texture=maps["base_color"], ior=float((material or {}).get("ior", 1.5)),
+                   tint=(1.0, 1.0, 1.0), normal_texture=maps.get("normal"), roughness_texture=maps.get("roughness"))
+
+
 def surface_of(key: str, mesh: trimesh.Trimesh, material: Mapping[str, Any] | None
                ) -> tuple[trimesh.Trimesh, Surface]:
-    """(the mesh to draw, its Surface) for a USD material dict (pure). A textured material returns an
-    unmerged copy with box-projected UVs and the procedural texture (seeded by the material, else by `key`)."""
+    """(the mesh to draw, its Surface) for a USD material dict (pure). A scan's own texture is drawn on its UVs
+    (`scan_surface`); a procedural texture returns an unmerged copy with box-projected UVs and the texture
+    (seeded by the material, else by `key`)."""
+    scan = scan_surface(mesh, material)
+    if scan is not None:
+        return mesh, scan
     p = material_params(material)
     tex = (material or {}).get("texture")
     texture = None
@@ -154,17 +176,33 @@ def skin_surface(tone: Sequence[float]) -> Surface:
     return Surface(kind="skin", base_colour=c, roughness=SKIN_ROUGHNESS, smooth=True, ior=1.5, tint=c)
 
 
-class SurfaceCache:
-    """Per-process cache of resolved surfaces by mesh key (the same key always means the same mesh and material)."""
+def surface_key(key: str, material: Mapping[str, Any] | None) -> str:
+    """A renderer's cache key for `key`'s mesh drawn with `material`: the mesh key, plus a digest of the material
+    where there is one (the same key then always means one mesh and one material)."""
+    if not material:
+        return key
+    import json
 
-    def __init__(self) -> None:
-        self._got: dict[str, tuple[trimesh.Trimesh, Surface]] = {}
+    return f"{key}:m{zlib.crc32(json.dumps(material, sort_keys=True, default=str).encode()):08x}"
+
+
+class SurfaceCache:
+    """Per-process cache of resolved surfaces by mesh key and material: a mesh key names the geometry (and UVs),
+    and one mesh may be drawn with several materials (`render --materials random` draws one per frame), so the
+    material's canonical JSON is part of the cache key. At most `limit` surfaces are kept (oldest dropped)."""
+
+    def __init__(self, limit: int = 256) -> None:
+        self._got: dict[tuple[str, str], tuple[trimesh.Trimesh, Surface]] = {}
+        self._limit = int(limit)
 
     def get(self, key: str, mesh: trimesh.Trimesh, material: Mapping[str, Any] | None
             ) -> tuple[trimesh.Trimesh, Surface]:
-        got = self._got.get(key)
+        full = (key, surface_key(key, material))
+        got = self._got.get(full)
         if got is None:
-            got = self._got[key] = surface_of(key, mesh, material)
+            while len(self._got) >= self._limit:
+                self._got.pop(next(iter(self._got)))
+            got = self._got[full] = surface_of(key, mesh, material)
         return got
 
 
@@ -177,4 +215,4 @@ def rgb_item(key: str, mesh: trimesh.Trimesh, camera_from_mesh: np.ndarray, mate
     if skin_tone is not None:
         return RgbItem(key, mesh, camera_from_mesh, skin_surface(skin_tone), appearance=appearance)
     drawn, surface = cache.get(key, mesh, material) if cache is not None else surface_of(key, mesh, material)
-    return RgbItem(key, drawn, camera_from_mesh, surface, appearance=appearance)
+    return RgbItem(surface_key(key, material), drawn, camera_from_mesh, surface, appearance=appearance)

@@ -128,6 +128,20 @@ def _principled(bpy, name: str, m: dict, base_dir: str):
             nt.links.new(node.outputs["Color"], mul.inputs["A"])
             nt.links.new(attr.outputs["Color"], mul.inputs["B"])
             nt.links.new(mul.outputs["Result"], inp["Base Color"])
+    for role in ("normal", "roughness"):  # a scan's own maps on the same UVs: data, not colour
+        file = m.get(f"{role}_texture")
+        if not file:
+            continue
+        node = nt.nodes.new("ShaderNodeTexImage")
+        node.image = bpy.data.images.load(os.path.join(base_dir, file), check_existing=False)
+        node.image.colorspace_settings.name = "Non-Color"
+        node.interpolation = "Linear"
+        if role == "normal":
+            nmap = nt.nodes.new("ShaderNodeNormalMap")
+            nt.links.new(node.outputs["Color"], nmap.inputs["Color"])
+            nt.links.new(nmap.outputs["Normal"], inp["Normal"])
+        else:
+            nt.links.new(node.outputs["Color"], inp["Roughness"])
     tone = m.get("tone_variation")
     if tone and not tex:  # skin: low-frequency multiplicative variation of the base colour
         noise = nt.nodes.new("ShaderNodeTexNoise")
