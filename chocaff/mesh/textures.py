@@ -60,9 +60,14 @@ def maps_of(mesh: trimesh.Trimesh) -> dict[str, np.ndarray]:
             out["roughness"] = np.ascontiguousarray(mr[:, :, 1])  # glTF: roughness in G, metallic in B
     elif isinstance(mat, trimesh.visual.material.SimpleMaterial):
         base = _array(mat.image, "RGB")
-        if base is not None:
+        if base is not None and not _placeholder(base):
             out["base_color"] = base
     return out
+
+
+def _placeholder(image: np.ndarray) -> bool:
+    """trimesh's stand-in for a mesh with UVs and no image (`empty_material`: 2 x 2 pixels of one colour)."""
+    return image.shape[0] * image.shape[1] <= 4 and bool((image == image.reshape(-1, image.shape[-1])[0]).all())
 
 
 def attach(mesh: trimesh.Trimesh, uv: np.ndarray, maps: dict[str, np.ndarray]) -> None:
