@@ -103,8 +103,10 @@ def plan_ids(usds: list[Path], recorded: list[int | None], *, recursive: bool = 
 
 
 def label_one(source: Path, *, category: str, object_id: int | None, up: str, unit: str,
-              overrides_path: Path | None, thicken_mm: float = 0.0, params: dict[str, Any] | None = None):
-    """(LabelledMesh, method, loaded) for one input file; raises ChocaffError naming it."""
+              overrides_path: Path | None, thicken_mm: float = 0.0, params: dict[str, Any] | None = None,
+              scale_to_height: float | None = None):
+    """(LabelledMesh, method, loaded) for one input file; raises ChocaffError naming it. `scale_to_height`:
+    scale the converted mesh uniformly to this height in metres (a model whose catalogue gives its size)."""
     import numpy as np
 
     from chocaff.mesh.labelled import LabelledMesh
@@ -121,6 +123,14 @@ def label_one(source: Path, *, category: str, object_id: int | None, up: str, un
     loaded = read_mesh(source, category=cat, up=up, unit=unit)
     if len(loaded.mesh.faces) > MAX_FACES:  # formats without a usable header count (USD, odd files)
         raise ChocaffError(too_many_faces(len(loaded.mesh.faces)), source)
+    if scale_to_height is not None:
+        from dataclasses import replace
+
+        scaled = loaded.mesh.copy()
+        factor = float(scale_to_height) / max(float(scaled.extents[2]), 1e-12)
+        scaled.apply_scale(factor)
+        loaded = replace(loaded, mesh=scaled, conversion={**loaded.conversion, "scale_to_height_m": float(scale_to_height),
+                                                          "height_scale": factor, "changed": True})
     result = label_faces(loaded.mesh, cat, **(params or {}))
     labels = result.labels
     mesh = loaded.mesh

@@ -72,26 +72,44 @@ def _r(x: float, nd: int = 6) -> float:
 
 
 def grasp_rows(object_id: int, container, category, *, model: HandModel | None = None,
-               symmetric: bool = True) -> list[BuiltGrasp]:
+               symmetric: bool = True, unfitted: dict[str, str] | None = None,
+               types: Iterable[str] = GRASP_TYPES) -> list[BuiltGrasp]:
     """The six grasps of one container (3 types x right/left), fitted and encoded.
 
     `symmetric`: the container is its own mirror image across the xz plane (the library's are), so a left
     hand is the right one mirrored. Otherwise the right hand is fitted to the mirrored container and that
-    grasp mirrored back: a left hand on the container itself, meeting the same contact rule."""
+    grasp mirrored back: a left hand on the container itself, meeting the same contact rule.
+    `unfitted`: each grasp type is fitted on its own; a type no placement holds is left out and its reason
+    recorded here (grasp type -> reason, e.g. "left: no bottom grasp meets ..."); without it, the first such
+    type raises ValueError (naming the object). `types`: only these grasp types (the others are not tried)."""
     model = model or hand_model()
     mirrored = None
     if not symmetric:
         mirrored = container.copy()
         mirrored.vertices, mirrored.faces = mirror_y(container.vertices, container.faces)
     out: list[BuiltGrasp] = []
+    wanted = set(types)
     for t, gtype in enumerate(GRASP_TYPES):
+        if gtype not in wanted:
+            continue
         try:
             right: FittedGrasp = fit_grasp(container, category, gtype, model)
+        except ValueError as exc:
+            if unfitted is None:
+                raise ValueError(f"object {object_id}: {exc}") from None
+            unfitted[gtype] = f"right and left: {exc}"
+            continue
+        try:
             left = right if mirrored is None else fit_grasp(mirrored, category, gtype, model)
         except ValueError as exc:
-            raise ValueError(f"object {object_id}: {exc}") from None
+            if unfitted is None:
+                raise ValueError(f"object {object_id}: {exc}") from None
+            unfitted[gtype] = f"left: {exc}"
+            left = None
         for side, side_name in enumerate(HAND_SIDES):
             fit = right if side == 0 else left
+            if fit is None:  # the right hand holds it, the left (fitted on the mirror image) does not
+                continue
             if side == 0:
                 verts, faces = fit.vertices, fit.faces
                 arm = fit.arm_direction

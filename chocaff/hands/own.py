@@ -38,8 +38,9 @@ def cache_folder(usd: Path, assigned_id: "int | None" = None, hand: str | None =
 
 def own_grasps(usd: Path, object_id: int, *, assigned: bool = False, hand: str | None = None) -> Path:
     """The grasp folder of a labelled container, fitting and writing it first when not cached (`assigned`:
-    the file records no id and `object_id` was given by the run). Raises ValueError (naming the object) when
-    some grasp type meets no contact rule."""
+    the file records no id and `object_id` was given by the run). Each grasp type is fitted on its own and
+    kept when it meets the contact rule; the table's `unfitted` record says why any type is missing
+    (`unfitted`). Raises ValueError (naming the object) only when no grasp type fits at all."""
     from chocaff.core.atomic import write_bytes
     from chocaff.hands.arms import hand_model
     from chocaff.hands.build import grasp_rows, write_tables
@@ -51,9 +52,23 @@ def own_grasps(usd: Path, object_id: int, *, assigned: bool = False, hand: str |
         return folder
     model = hand_model(hand) if hand else hand_model()
     lm = read_labelled_usd(usd)
-    built = grasp_rows(int(object_id), lm.mesh, lm.category, model=model, symmetric=False)
+    missing: dict[str, str] = {}
+    built = grasp_rows(int(object_id), lm.mesh, lm.category, model=model, symmetric=False, unfitted=missing)
+    if not built:
+        raise ValueError(f"object {object_id}: " + "; ".join(f"{t}: {why}" for t, why in missing.items()))
     for b in built:
         write_bytes(folder / b.row["file"], b.glb)
-    write_tables(folder, [b.row for b in built], model,
-                 extra={"container": {"file": usd.name, "sha256": hashlib.sha256(usd.read_bytes()).hexdigest()}})
+    extra = {"container": {"file": usd.name, "sha256": hashlib.sha256(usd.read_bytes()).hexdigest()}}
+    if missing:
+        extra["unfitted"] = dict(sorted(missing.items()))
+    write_tables(folder, [b.row for b in built], model, extra=extra)
     return folder
+
+
+def unfitted(folder: Path) -> dict[str, str]:
+    """Grasp type -> why it has no grasp in a fitted folder (empty when all six fit)."""
+    from chocaff.core.jsonio import read_json
+
+    raw = read_json(Path(folder) / GRASP_TABLE, "grasp table")
+    got = raw.get("unfitted") if isinstance(raw, dict) else None
+    return dict(got) if isinstance(got, dict) else {}

@@ -4,7 +4,8 @@ Why a fixed list: a grasp only has to look held, and a deterministic list gives
 the same grasp for the same container every time. Bottom: around the lower
 part, forearm pointing down; natural: around the body; top: palm over the
 opening, fingers hooked over the rim. `extra_placements` is a wider grid for the
-containers the first list cannot hold under a strict contact rule.
+containers the first list cannot hold under a strict contact rule. A low, wide container (a dish) is held
+from below first: the palm under its base (`under_placements`).
 """
 
 from __future__ import annotations
@@ -105,6 +106,38 @@ def _top_placement(model: HandModel, shape: Shape, phi: float, gamma: float, rea
 #: Hooked fingers for grasps from above.
 TOP_PRESHAPE = (0.35, 0.9, 0.5)
 
+#: A container no taller than this share of its width is held from below by its base (a dish, a ramekin, a
+#: saucer, a shallow bowl): the palm under it, the fingers curled up round its far side. None of the bundled
+#: cups and glasses is this low (the lowest, mug 34, stands 0.76 of its width), so their grasps stay as fitted.
+LOW_WIDE_RATIO = 0.6
+
+
+def _under_placement(model: HandModel, shape: Shape, phi: float, gamma: float, reach: float, label: str) -> Placement:
+    """Palm under the base, facing up, fingers toward azimuth `phi` tilted up by `gamma`, knuckles `reach`
+    beyond the base's edge: the hand rises until the base rests on the palm."""
+    e = np.array([math.cos(phi), math.sin(phi), 0.0])
+    up = np.array([0.0, 0.0, 1.0])
+    x = math.cos(gamma) * e + math.sin(gamma) * up
+    z = math.sin(gamma) * e - math.cos(gamma) * up  # the palm faces -z: up, into the base
+    y = np.cross(z, x)
+    rot = _frame(x, y, z)
+    knuckle = np.array([model.digit("middle").base[0], 0.0, 0.0])
+    base = shape.radius(0.0, 0.006) or shape.radius(0.0, shape.height)
+    target = e * (base + reach) - up * 0.35
+    start = target - rot @ knuckle
+    return Placement(rot, start, up, label)
+
+
+def low_and_wide(shape: Shape) -> bool:
+    """An open container held from below (see LOW_WIDE_RATIO)."""
+    return shape.category is Category.NONSTEM and shape.height <= LOW_WIDE_RATIO * 2 * shape.radius(0.0, shape.height)
+
+
+def under_placements(model: HandModel, shape: Shape, azimuths: tuple[float, ...]) -> list[Placement]:
+    """Palm-under placements (a bottom grasp of a low, wide container), in order of preference."""
+    return [_under_placement(model, shape, phi, gamma, reach, f"under phi={phi:.2f} gamma={gamma:.2f} reach={reach:.3f}")
+            for phi in azimuths for gamma in (0.15, 0.3, 0.0) for reach in (0.0, -0.01, 0.01)]
+
 
 def placements(model: HandModel, shape: Shape, grasp_type: str, tilts: tuple[float, ...] | None = None) -> list[Placement]:
     """The candidate placements of one grasp type, in order of preference (`tilts`: other wrap tilts)."""
@@ -117,6 +150,8 @@ def placements(model: HandModel, shape: Shape, grasp_type: str, tilts: tuple[flo
         azimuths = (-0.5 * math.pi, 0.5 * math.pi, math.pi, 0.75 * math.pi, -0.75 * math.pi)
     else:  # a surface of revolution: the azimuth hardly matters
         azimuths = (-0.5 * math.pi, -0.25 * math.pi)
+    if grasp_type == "bottom" and low_and_wide(shape):
+        out.extend(under_placements(model, shape, azimuths))  # then the wraps below, as for any cup
     if grasp_type in ("natural", "bottom"):
         if cat is Category.STEM:
             stem = _stem_range(shape)

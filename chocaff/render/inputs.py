@@ -110,7 +110,7 @@ def _own_grasps(objects, ids, by_object, grasps, assigned=frozenset()):
     (chocaff.hands.own; `assigned`: ids this run gave, which the file's bytes do not record); `by_object`
     gains their ids. Returns (grasps, grasp id -> folder, notes)."""
     from chocaff.choc.tables import read_grasp_table as load_table
-    from chocaff.hands.own import own_grasps
+    from chocaff.hands.own import own_grasps, unfitted
 
     roots: dict[int, Path] = {}
     notes: list[str] = []
@@ -130,7 +130,9 @@ def _own_grasps(objects, ids, by_object, grasps, assigned=frozenset()):
         grasps.update(table)
         roots.update({gid: folder for gid in table})
         by_object[oid] = sorted(table)
-        notes.append(f"object {oid}: {len(table)} grasps fitted, cached in {folder}")
+        missing = unfitted(folder)
+        why = "".join(f"; no {t} grasp ({reason.split(' (best')[0]})" for t, reason in missing.items())
+        notes.append(f"object {oid}: {len(table)} grasps fitted{why}, cached in {folder}")
     return grasps, roots, tuple(notes)
 
 
