@@ -27,8 +27,14 @@ BUNDLED = grasps.bundled_grasps_dir()
 
 
 @pytest.fixture(scope="module")
-def table():
+def full_table():
     return grasps.read_grasp_table()
+
+
+@pytest.fixture(scope="module")
+def table(full_table):
+    """The 288 grasps of the 48 procedural containers (the real models' own: tests/test_real_models.py)."""
+    return {gid: g for gid, g in full_table.items() if g.object_id < 48}
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +47,7 @@ def containers():
     return {i: library.generate(i).mesh for i in range(48)}
 
 
-def test_table_is_complete_and_numbered(table, extras):
+def test_table_is_complete_and_numbered(table, full_table, extras):
     assert sorted(table) == list(range(288))
     for gid, g in table.items():
         assert g.id == gid
@@ -54,14 +60,14 @@ def test_table_is_complete_and_numbered(table, extras):
         assert (BUNDLED / extras[gid]["file"]).is_file()
     assert len({g.skin_tone for g in table.values()}) >= 5  # tones vary
     mapping = json.loads((BUNDLED / grasps.OBJECT_MAP_NAME).read_text())
-    assert mapping == {str(g): t.object_id for g, t in table.items()}
+    assert mapping == {str(g): t.object_id for g, t in full_table.items()}
     angles = json.loads((BUNDLED / grasps.ANGLE_TABLE_NAME).read_text())
-    assert {int(k): v for k, v in angles.items()} == {g: t.alignment_angle for g, t in table.items()}
+    assert {int(k): v for k, v in angles.items()} == {g: t.alignment_angle for g, t in full_table.items()}
 
 
 def test_bundle_is_small():
     total = sum(p.stat().st_size for p in BUNDLED.rglob("*") if p.is_file())
-    assert total < 16 * 2**20
+    assert total < 20 * 2**20  # 288 procedural grasps and the real models' (about 50 kB each)
 
 
 def test_every_bundled_grasp_holds_its_container(table, extras, containers):

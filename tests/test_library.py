@@ -254,8 +254,14 @@ def test_determinism():
 def test_materials(generated):
     kinds = [g.material["kind"] for g in generated.values()]
     patterns = {g.material["texture"]["pattern"] for g in generated.values() if "texture" in g.material}
-    assert patterns == set(catalogue.TEXTURE_PATTERNS)
-    assert 10 <= kinds.count("glass") <= 16, "about a quarter transparent"
+    assert patterns <= set(catalogue.TEXTURE_PATTERNS)
+    # grocery packages carry a print (every cereal, tea, juice and milk box); shoe boxes are plain or striped card
+    for g in generated.values():
+        if g.spec.kind in ("cereal box", "tea box", "juice carton", "milk carton"):
+            assert g.material["texture"]["pattern"] == "package", g.spec.name
+    assert 14 <= kinds.count("glass") <= 20, "about a third clear glass: tumblers, wine glasses, flutes, goblets"
+    mugs = [g for g in generated.values() if g.spec.kind == "mug"]
+    assert sum(min(g.material["base_color"]) > 0.9 for g in mugs) >= 3, "white and cream ceramic mugs"
     assert len({tuple(g.material["base_color"]) for g in generated.values()}) >= 30
     for g in generated.values():
         mat = g.material
@@ -320,20 +326,30 @@ def test_labeller_agrees_with_construction(generated, labelled, oid):
 
 
 @pytest.fixture(scope="module")
-def bundled_index():
+def full_index():
     path = BUNDLED / cmd.INDEX_FILE
     assert path.is_file(), "cad_labels/object_datastructure.json missing: run `chocaff build-library`"
     return json.loads(path.read_text())["objects"]
 
 
-def test_bundled_index_matches_generator(generated, bundled_index):
+@pytest.fixture(scope="module")
+def bundled_index(full_index):
+    """The 48 procedural rows (the real models from 1000: tests/test_real_models.py)."""
+    return [r for r in full_index if r["id"] < len(catalogue.SPECS)]
+
+
+def test_bundled_index_matches_generator(generated, bundled_index, full_index):
+    from chocaff.mesh.real_models import MODELS, file_name
+
     assert [r["id"] for r in bundled_index] == ALL_IDS
+    assert [r["id"] for r in full_index] == ALL_IDS + [m.object_id for m in MODELS]
     for row in bundled_index:
         g = generated[row["id"]]
         assert row == json.loads(json.dumps(cmd.index_entry(g)))
         assert (BUNDLED / row["file"]).is_file()
     usd = sorted(p.name for p in BUNDLED.glob("*.usd*"))
-    assert usd == sorted(r["file"] for r in bundled_index), "stray or missing USD files in cad_labels/"
+    assert usd == sorted(r["file"] for r in full_index), "stray or missing USD files in cad_labels/"
+    assert [r["file"] for r in full_index if r["id"] >= 1000] == [file_name(m) for m in MODELS]
 
 
 def test_bundled_files_match_generator(generated, bundled_index):

@@ -45,9 +45,17 @@ def test_version_and_help_of_every_subcommand(tmp_path):
 
 def test_bundled_data_is_complete():
     lib = assets.cad_labels_dir()
-    assert len(sorted(lib.glob("*.usdc"))) == 48
-    assert (lib / "object_datastructure.json").is_file()
-    assert len(sorted((lib / "grasps" / "meshes").glob("*.glb"))) == 288
+    from chocaff.hands.grasps import read_grasp_table
+    from chocaff.mesh.real_models import MODELS
+
+    assert len(sorted(lib.glob("*.usdc"))) == 48 + len(MODELS)
+    assert (lib / "object_datastructure.json").is_file() and (lib / "ATTRIBUTION.md").is_file()
+    for model in MODELS:  # each real model's texture maps travel with it
+        from chocaff.mesh.usd_io import read_usd_info
+
+        for rec in (read_usd_info(lib / f"{model.object_id:04d}_{model.name}.usdc")["material"].get("textures") or {}).values():
+            assert (lib / rec["file"]).is_file()
+    assert len(sorted((lib / "grasps" / "meshes").glob("*.glb"))) == len(read_grasp_table()) >= 288
     assert len(sorted(assets.backgrounds_dir().glob("*.png"))) >= 8
     assert {p.name for p in assets.manifests_dir().glob("*.toml")} >= {"choc_aff.toml", "default.toml"}
 

@@ -9,6 +9,7 @@ the +x side must see red, one looking at the -x side blue; a missing image is on
 
 from __future__ import annotations
 
+import json
 import os
 from pathlib import Path
 
@@ -213,3 +214,66 @@ def _protocol(tmp_path: Path) -> Path:
     p.write_text('name = "scan"\ndescription = "one scan"\n[universe]\nobjects = { range = [1000, 1001] }\n'
                  '[[split]]\nname = "training"\nobjects = "all"\nbackgrounds = "all"\n')
     return p
+
+
+def _scan_config(tmp_path: Path, usd: Path, **kw):
+    from chocaff.core.camera import CHOC_INTRINSICS
+    from chocaff.render.config import RenderConfig
+    from chocaff.scene.look import Look
+
+    return RenderConfig(objects=usd.parent, frames_per_pair=1, table_top_fraction=1.0, background_names=("000000.png",),
+                        intrinsics=CHOC_INTRINSICS.with_size(96, 72), randomise=False, tablecloth=False,
+                        distractors=False, second_hand=False, protocol=str(_protocol(tmp_path)),
+                        look=Look(camera=Look().camera.off()), **kw)
+
+
+def test_a_missing_texture_is_a_note_in_auto_and_an_error_in_scan_mode(tmp_path):
+    from chocaff.core.errors import ChocaffError
+    from chocaff.render.inputs import resolve_inputs
+
+    usd = _box_usd(tmp_path)
+    png = usd.parent / "box.base_color.png"
+    png.unlink()
+    notes = [n for n in resolve_inputs(_scan_config(tmp_path, usd)).notes if "base_color.png" in n]
+    assert len(notes) == 1 and str(png) in notes[0] and "missing" in notes[0], notes
+    with pytest.raises(ChocaffError, match="box.base_color.png"):
+        resolve_inputs(_scan_config(tmp_path, usd, materials="scan"))
+    assert not [n for n in resolve_inputs(_scan_config(tmp_path, usd, materials="random")).notes
+                if "base_color.png" in n]
+    with pytest.raises(ChocaffError, match="--materials"):
+        _scan_config(tmp_path, usd, materials="shiny")
+
+
+def test_random_materials_change_the_rgb_only(tmp_path):
+    """`--materials random` draws another material from the frame's own stream: labels, masks and depth stay
+    byte-identical, the RGB changes, and the same seed gives the same frame."""
+    from chocaff.render.config import RunOptions
+    from chocaff.render.new import run_new_full
+
+    usd = _box_usd(tmp_path)
+    outs = {}
+    for name, mode in (("auto", "auto"), ("random", "random"), ("again", "random")):
+        run = run_new_full(_scan_config(tmp_path, usd, materials=mode),
+                           RunOptions(out=tmp_path / name, workers=1, progress=False, contact_sheet=False))
+        assert not run.result.failures
+        outs[name] = run.result.records[0].files
+    def read(name, kind):
+        return (tmp_path / name / outs[name][kind]).read_bytes()
+    for kind in ("label", "mask", "depth"):
+        assert read("auto", kind) == read("random", kind), kind
+    assert read("auto", "rgb") != read("random", "rgb")
+    assert read("random", "rgb") == read("again", "rgb")
+
+
+def test_random_material_variants_are_a_pure_function_of_category_and_variant():
+    from chocaff.core.classes import Category
+    from chocaff.scene.random_material import VARIANTS, draw_material, variant_material
+
+    for cat in Category:
+        mats = [variant_material(cat, v) for v in range(VARIANTS)]
+        assert mats == [variant_material(cat, v) for v in range(VARIANTS)]
+        assert len({json.dumps(m, sort_keys=True) for m in mats}) > VARIANTS // 2
+        if cat is Category.BOX:
+            assert all(m["kind"] == "cardboard" and "texture" in m for m in mats)
+    rng = np.random.default_rng(0)
+    assert draw_material(rng, Category.STEM)["kind"] in ("glass", "plastic", "metal")

@@ -111,8 +111,10 @@ def test_usd_validation_is_clean(tmp_path):
 def test_bundled_library_carries_both_apis():
     from chocaff.mesh.usd_io import read_usd_info
 
+    from chocaff.mesh.real_models import MODELS
+
     files = sorted(cad_labels_dir().glob("*.usd*"))
-    assert len(files) == 48
+    assert len(files) == 48 + len(MODELS)
     for path in files:
         classes, parts, _ = isaac_view(path)
         category = read_usd_info(path)["category"]

@@ -14,7 +14,11 @@ def register(app: typer.Typer) -> None:
             None, "--out", "-o", help="Output folder (default: the bundled cad_labels/grasps/)."
         ),
         objects: str | None = typer.Option(
-            None, "--objects", help="Only these object ids, e.g. '0-5,29' (the tables then list only them)."
+            None, "--objects", help="Only these object ids, e.g. '0-5,29' or the real models' '1000-1014' (the "
+            "tables then list only them, unless --add)."
+        ),
+        add: bool = typer.Option(
+            False, "--add", help="Keep the other objects' grasps in the tables (fit new objects, refit nothing else)."
         ),
         hand: str = typer.Option(
             "anatomical", "--hand", help="anatomical (the bundled grasps: MakeHuman's CC0 skinned forearm and hand, "
@@ -22,7 +26,7 @@ def register(app: typer.Typer) -> None:
             "(chocaff 0.2's box-and-capsule arm, >= 3 fingertips)."
         ),
     ) -> None:
-        """Fit right and left hand+arm meshes (bottom, natural, top grasps) to the 48 bundled containers.
+        """Fit right and left hand+arm meshes (bottom, natural, top grasps) to the bundled containers.
 
         Writes meshes/NNNN.glb, grasp_datastructure.json, graspId_2_objectId.json and
         mapping_graspID_2_changeAngle.json in CHOC's layout; grasp id = 6*object + 3*hand + type.
@@ -46,8 +50,9 @@ def register(app: typer.Typer) -> None:
                         ids.append(int(part))
             except ValueError:
                 raise ChocaffError(f"--objects {objects!r}: expected ids like '0-5,29'") from None
-            if any(not 0 <= i < 48 for i in ids):
-                raise ChocaffError(f"--objects {objects!r}: object ids are 0..47")
+            if any(not (0 <= i < 48 or i >= 1000) for i in ids):
+                raise ChocaffError(f"--objects {objects!r}: object ids are 0..47 (procedural) or 1000 and up (real "
+                                   "models in the library folder)")
         from chocaff.hands.arms import HANDS, hand_model
 
         if hand not in HANDS:
@@ -57,10 +62,10 @@ def register(app: typer.Typer) -> None:
         console = Console()
 
         def progress(oid: int, name: str) -> None:
-            console.print(f"  object {oid:2d} {name:<20} 6 grasps")
+            console.print(f"  object {oid:2d} {name:<20} fitted")
 
         try:
-            rows = build_grasp_folder(target, ids, progress=progress, model=model)
+            rows = build_grasp_folder(target, ids, progress=progress, model=model, keep_others=add)
         except ValueError as exc:
             raise ChocaffError(str(exc), target) from None
         worst = max(r["contact"]["max_penetration_mm"] for r in rows)

@@ -13,7 +13,8 @@ from chocaff.render import defaults as D
 CHOC_ONLY = ("indices", "link", "no_images", "qc_threshold", "convention")
 NEW_ONLY = ("seed", "frames_per_pair", "table_top_fraction", "backgrounds", "objects", "grasps", "randomise",
             "max_clip", "limit", "renderer", "samples", "denoise", "device", "cycles_threads", "tablecloth",
-            "distractors", "distractor_labels", "second_hand", "light", "shadows", "camera_effects", "sleeves")
+            "distractors", "distractor_labels", "second_hand", "light", "shadows", "camera_effects", "sleeves",
+            "materials")
 
 
 def register(app: typer.Typer) -> None:
@@ -96,6 +97,10 @@ def register(app: typer.Typer) -> None:
                                   "HDRI or the photo itself, matched to the photo) or flat (key + fill + ambient)."),
         shadows: bool = typer.Option(D.SHADOWS, "--shadows/--no-shadows", help="New data: object and arm shadows on the "
                                      "photo's support plane (where its JSON gives one) and on each other."),
+        materials: str = typer.Option(D.MATERIALS, "--materials", help="New data: what containers are drawn with: "
+                                      "auto (a scan's own texture where its USD carries one, else its USD material), "
+                                      "scan (the same; a missing texture is an error), random (a per-frame material, "
+                                      "textures ignored)."),
         camera_effects: str = typer.Option(D.CAMERA_EFFECTS, "--camera-effects", help="New data: all, none, or a comma "
                                            "list of defocus,motion,noise,vignetting,jpeg (RGB only, recorded per frame)."),
     ) -> None:
@@ -121,7 +126,7 @@ def register(app: typer.Typer) -> None:
                                progress=progress, renderer=renderer,
                                cycles=dict(samples=samples, denoise=denoise, device=device, threads=cycles_threads),
                                tablecloth=tablecloth, distractors=distractors, sleeves=sleeves,
-                               distractor_labels=distractor_labels, second_hand=second_hand)
+                               distractor_labels=distractor_labels, second_hand=second_hand, materials=materials)
             raise typer.Exit(code)
         if labels is None:
             raise ChocaffError("--labels DIR is required with --choc")
@@ -183,7 +188,8 @@ def _render_new(*, out: Path, protocol: str, seed: int, frames_per_pair: int, ta
                 cycles: Optional[dict] = None, tablecloth: bool = D.TABLECLOTH,
                 distractors: bool = D.DISTRACTORS, light: str = D.LIGHT, shadows: bool = D.SHADOWS,
                 camera_effects: str = D.CAMERA_EFFECTS, sleeves: bool = D.SLEEVES,
-                distractor_labels: str = D.DISTRACTOR_LABELS, second_hand: bool = D.SECOND_HAND) -> int:
+                distractor_labels: str = D.DISTRACTOR_LABELS, second_hand: bool = D.SECOND_HAND,
+                materials: str = D.MATERIALS) -> int:
     """New mixed-reality data from containers, grasps and background photos (chocaff.render.new)."""
     from rich.console import Console
 
@@ -210,7 +216,7 @@ def _render_new(*, out: Path, protocol: str, seed: int, frames_per_pair: int, ta
                           intrinsics=CHOC_INTRINSICS if camera is None else read_intrinsics(camera),
                           renderer=renderer, cycles=cycles_options, tablecloth=tablecloth, distractors=distractors,
                           sleeves=sleeves, distractor_labels=distractor_labels, second_hand=second_hand,
-                          look=Look.from_options(light, shadows, camera_effects))
+                          materials=materials, look=Look.from_options(light, shadows, camera_effects))
     select(gl)
     if renderer != "raster":
         from renderers.cycles.client import require_blender_python

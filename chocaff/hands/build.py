@@ -170,26 +170,56 @@ def build_grasp_folder(
     *,
     progress: Callable[[int, str], None] | None = None,
     model: HandModel | None = None,
+    keep_others: bool = False,
+    library_dir: str | Path | None = None,
 ) -> list[dict]:
     """Fit and write all grasps of the bundled library into `out` (e.g. cad_labels/grasps).
 
-    Every file is written atomically; the tables are written last, so an
-    interrupted build leaves the previous tables in place.
+    Ids 0..47 are the procedural containers (`chocaff.mesh.library`, symmetric: a left hand is the right one
+    mirrored; every type must fit). Ids from 1000 are the library's real models (`chocaff.mesh.real_models`,
+    read from `library_dir`, default the bundled cad_labels/): each grasp type is fitted on its own, for each
+    hand on the model itself, and a type that does not fit is left out and recorded under the table's
+    `unfitted` ({"<object id>": {grasp type: reason}}). `keep_others`: the rows (and meshes) of objects not
+    rebuilt stay in the tables, so adding objects leaves every other grasp as it was.
+    Every file is written atomically; the tables are written last, so an interrupted build leaves the
+    previous tables in place.
     """
+    from chocaff.core.assets import cad_labels_dir
+    from chocaff.core.jsonio import read_json
     from chocaff.mesh import catalogue, library
+    from chocaff.mesh.label_library import read_label_library
+    from chocaff.mesh.usd_io import read_labelled_usd
+
     out = Path(out)
     ids = list(range(len(catalogue.SPECS))) if object_ids is None else [int(i) for i in object_ids]
     model = model or hand_model()
     rows: list[dict] = []
+    unfitted: dict[str, dict[str, str]] = {}
+    if keep_others and (out / TABLE_NAME).is_file():
+        raw = read_json(out / TABLE_NAME, "grasp table")
+        rows = [r for r in raw.get("grasps", []) if int(r["object_id"]) not in set(ids)]
+        unfitted = {k: v for k, v in (raw.get("unfitted") or {}).items() if int(k) not in set(ids)}
+    real = None
     for oid in ids:
-        gen = library.generate(oid)
-        built = grasp_rows(oid, gen.mesh, gen.spec.category, model=model)
+        if oid < len(catalogue.SPECS):
+            gen = library.generate(oid)
+            built, name = grasp_rows(oid, gen.mesh, gen.spec.category, model=model), gen.name
+        else:
+            if real is None:
+                real = read_label_library(library_dir or cad_labels_dir())
+            lm = read_labelled_usd(real.path_for(oid))
+            missing: dict[str, str] = {}
+            built = grasp_rows(oid, lm.mesh, lm.category, model=model, symmetric=False, unfitted=missing)
+            name = lm.name
+            if missing:
+                unfitted[str(oid)] = dict(sorted(missing.items()))
         for b in built:
             write_bytes(out / b.row["file"], b.glb)
             rows.append(b.row)
         if progress is not None:
-            progress(oid, gen.name)
-    write_tables(out, rows, model)
+            progress(oid, name)
+    write_tables(out, rows, model, extra={"unfitted": dict(sorted(unfitted.items(), key=lambda kv: int(kv[0])))}
+                 if unfitted else None)
     return rows
 
 

@@ -133,10 +133,13 @@ def low_and_wide(shape: Shape) -> bool:
     return shape.category is Category.NONSTEM and shape.height <= LOW_WIDE_RATIO * 2 * shape.radius(0.0, shape.height)
 
 
-def under_placements(model: HandModel, shape: Shape, azimuths: tuple[float, ...]) -> list[Placement]:
-    """Palm-under placements (a bottom grasp of a low, wide container), in order of preference."""
+def under_placements(model: HandModel, shape: Shape, azimuths: tuple[float, ...], *, lifted: bool = False
+                     ) -> list[Placement]:
+    """Palm-under placements of a low, wide container, in order of preference: a bottom grasp's, or (`lifted`)
+    a natural grasp's, the hand tipped up more and reaching further (a cup carried on its saucer)."""
+    gammas, reaches = ((0.3, 0.45, 0.15), (0.01, 0.0, 0.02)) if lifted else ((0.15, 0.3, 0.0), (0.0, -0.01, 0.01))
     return [_under_placement(model, shape, phi, gamma, reach, f"under phi={phi:.2f} gamma={gamma:.2f} reach={reach:.3f}")
-            for phi in azimuths for gamma in (0.15, 0.3, 0.0) for reach in (0.0, -0.01, 0.01)]
+            for phi in azimuths for gamma in gammas for reach in reaches]
 
 
 def placements(model: HandModel, shape: Shape, grasp_type: str, tilts: tuple[float, ...] | None = None) -> list[Placement]:
@@ -176,6 +179,8 @@ def placements(model: HandModel, shape: Shape, grasp_type: str, tilts: tuple[flo
             for h in heights:
                 for beta in tilts:
                     out.append(_wrap_placement(model, shape, phi, h, beta, f"{grasp_type} phi={phi:.2f} h={h:.3f} beta={beta:.2f}"))
+        if grasp_type == "natural" and low_and_wide(shape):  # a hand round a dish's side, else carried from below
+            out.extend(under_placements(model, shape, azimuths, lifted=True))
     elif grasp_type == "top":
         if cat is Category.BOX:
             tops = (0.5 * math.pi, 0.0, -0.5 * math.pi, math.pi)

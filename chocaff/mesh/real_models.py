@@ -14,7 +14,7 @@ Run: ``apt-get download sweethome3d-furniture && dpkg -x sweethome3d-furniture_*
 ``python -m chocaff.mesh.real_models DEB/usr/share/sweethome3d/furniture cad_labels``: unzips each library,
 labels each model (`chocaff.commands.label_mesh.label_one`, as `label-mesh --up y` would: the models are y
 up) and writes `<id>_<name>.usdc` with its texture maps beside it, the rows of `object_datastructure.json`
-and `ATTRIBUTION.md`. `chocaff build-grasps --objects 1000-1014 --add` then fits their grasps.
+and `ATTRIBUTION.md`. `chocaff build-grasps --objects 1000-1011 --add` then fits their grasps.
 """
 
 from __future__ import annotations
@@ -48,6 +48,8 @@ class RealModel:
     opacity: float = 1.0
 
 
+#: The closed bottles of these libraries (Blend Swap's yogurt bottle, baby bottle and beer bottle) are left out:
+#: each is modelled with its cap on, so there is no opening for a `contain` label (label-mesh refuses them).
 MODELS: tuple[RealModel, ...] = (
     RealModel(1000, "coffee_cup_saucer", "cup", "nonstem", "BlendSwap-CC-0", "blendswap-cc-0/caffe_final/caffe_final.obj",
               (10.0, 10.0, 4.3), CC0, "Reduno", "Blend Swap", "ceramic"),
@@ -55,30 +57,24 @@ MODELS: tuple[RealModel, ...] = (
               (7.9, 7.9, 10.0), CC0, "Chemsciguy", "Blend Swap", "plastic"),
     RealModel(1002, "milk_carton", "milk carton", "box", "BlendSwap-CC-0", "blendswap-cc-0/tetrapak/tetrapak.obj",
               (9.55, 9.5, 26.5), CC0, "Tastykle3d (label: Emmanuel Puybaret / eTeks)", "Blend Swap", "cardboard"),
-    RealModel(1003, "yogurt_bottle", "bottle", "nonstem", "BlendSwap-CC-0", "blendswap-cc-0/yogurtBottle/yogurtBottle.obj",
-              (6.85, 6.85, 21.2), CC0, "Tastykle3d", "Blend Swap", "plastic"),
-    RealModel(1004, "beer_mug", "beer glass", "nonstem", "BlendSwap-CC-0", "blendswap-cc-0/beerGlass/beerGlass.obj",
+    RealModel(1003, "beer_mug", "beer glass", "nonstem", "BlendSwap-CC-0", "blendswap-cc-0/beerGlass/beerGlass.obj",
               (15.4, 10.2, 16.5), CC0, "Hedgehogpro", "Blend Swap", "glass", 0.25),
-    RealModel(1005, "baby_bottle", "bottle", "nonstem", "BlendSwap-CC-0", "blendswap-cc-0/mamadeira/mamadeira.obj",
-              (5.0, 5.0, 14.7), CC0, "Valdps", "Blend Swap", "plastic"),
-    RealModel(1006, "takeaway_cup", "cup", "nonstem", "BlendSwap-CC-BY", "blendswap-cc-by/coffee_cup/coffee_cup.obj",
+    RealModel(1004, "takeaway_cup", "cup", "nonstem", "BlendSwap-CC-BY", "blendswap-cc-by/coffee_cup/coffee_cup.obj",
               (8.5, 8.5, 13.0), CC_BY_30, "Dzerbs", "Blend Swap", "cardboard"),
-    RealModel(1007, "tall_glass", "glass", "nonstem", "BlendSwap-CC-BY", "blendswap-cc-by/glass/glass.obj",
+    RealModel(1005, "wine_glass", "wine glass", "stem", "BlendSwap-CC-BY", "blendswap-cc-by/glass/glass.obj",
               (7.5, 7.4, 19.5), CC_BY_30, "Jay-Artist", "Blend Swap", "glass", 0.2),
-    RealModel(1008, "cocktail_glass", "cocktail glass", "stem", "BlendSwap-CC-BY",
+    RealModel(1006, "cocktail_glass", "cocktail glass", "stem", "BlendSwap-CC-BY",
               "blendswap-cc-by/cocktailGlass/cocktailGlass.obj", (8.3, 8.3, 13.1), CC_BY_30, "Xablend1122",
               "Blend Swap", "glass", 0.2),
-    RealModel(1009, "beer_bottle", "bottle", "nonstem", "BlendSwap-CC-BY", "blendswap-cc-by/beer_bottle/beer_bottle.obj",
-              (5.1, 5.1, 20.0), CC_BY_30, "Poifox", "Blend Swap", "glass", 0.6),
-    RealModel(1010, "coffee_mug", "mug", "nonstem", "KatorLegaz", "katorlegaz/coffee-mug/coffee-mug.obj",
+    RealModel(1007, "coffee_mug", "mug", "nonstem", "KatorLegaz", "katorlegaz/coffee-mug/coffee-mug.obj",
               (8.5, 12.0, 10.8), CC_BY_30_US, "Kator Legaz", "katorlegaz.com", "ceramic"),
-    RealModel(1011, "glass_12oz", "tumbler", "nonstem", "KatorLegaz", "katorlegaz/12-oz-glass/12-oz-glass.obj",
+    RealModel(1008, "glass_12oz", "tumbler", "nonstem", "KatorLegaz", "katorlegaz/12-oz-glass/12-oz-glass.obj",
               (7.0, 7.0, 9.7), CC_BY_30_US, "Kator Legaz", "katorlegaz.com", "glass", 0.2),
-    RealModel(1012, "highball_glass", "tumbler", "nonstem", "KatorLegaz", "katorlegaz/highball-glass/highball-glass.obj",
+    RealModel(1009, "highball_glass", "tumbler", "nonstem", "KatorLegaz", "katorlegaz/highball-glass/highball-glass.obj",
               (6.0, 6.0, 12.1), CC_BY_30_US, "Kator Legaz", "katorlegaz.com", "glass", 0.2),
-    RealModel(1013, "tea_cup_saucer", "cup", "nonstem", "Scopia", "scopia/cup/cup.obj", (12.0, 12.0, 6.8), CC_BY_30,
+    RealModel(1010, "tea_cup_saucer", "cup", "nonstem", "Scopia", "scopia/cup/cup.obj", (12.0, 12.0, 6.8), CC_BY_30,
               "Scopia", "sweethome3d.com (Scopia)", "ceramic"),
-    RealModel(1014, "medicine_box", "box", "box", "Scopia", "scopia/medicoscopia_box/medicoscopia_box.obj",
+    RealModel(1011, "medicine_box", "box", "box", "Scopia", "scopia/medicoscopia_box/medicoscopia_box.obj",
               (10.9, 4.3, 6.6), CC_BY_30, "Scopia", "sweethome3d.com (Scopia)", "cardboard"),
 )
 

@@ -56,6 +56,8 @@ class RenderConfig:
     #: frames with a glass object); labels, masks, depth and amodal come from the exact renderer either way.
     renderer: str = defaults.RENDERER
     cycles: "CyclesOptions | None" = None  # Cycles' settings (None: its defaults) when renderer is not raster
+    #: what containers are drawn with: auto | scan | random (chocaff.render.defaults.MATERIAL_MODES)
+    materials: str = defaults.MATERIALS
 
     def __post_init__(self) -> None:
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
@@ -70,6 +72,8 @@ class RenderConfig:
             raise ChocaffError(f"--limit must be at least 1 (the number of planned frames to render), got {self.limit}")
         if self.renderer not in defaults.RENDERERS:
             raise ChocaffError(f"--renderer must be one of {', '.join(defaults.RENDERERS)}, got {self.renderer!r}")
+        if self.materials not in defaults.MATERIAL_MODES:
+            raise ChocaffError(f"--materials must be one of {', '.join(defaults.MATERIAL_MODES)}, got {self.materials!r}")
         if self.distractor_labels not in DISTRACTOR_LABEL_MODES:
             raise ChocaffError(f"--distractor-labels must be one of {', '.join(DISTRACTOR_LABEL_MODES)}, "
                                f"got {self.distractor_labels!r}")

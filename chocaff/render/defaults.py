@@ -38,6 +38,12 @@ DISTRACTORS = True  # ... and 0-3 everyday objects standing on that plane (never
 DISTRACTOR_LABELS = "background"  # other containers standing there: background, or their own 1/2 in `label` ("affordance")
 SECOND_HAND = True  # ... and, in some frames, a second arm resting on that plane (class arm, CHOC mask 200)
 
+#: New data: what a container is drawn with (chocaff.render.describe): auto (a scan's own texture where its USD
+#: carries one, else its USD material), scan (the same, and a texture that is missing is an error), random (a
+#: per-frame material, textures ignored: chocaff.scene.random_material).
+MATERIAL_MODES = ("auto", "scan", "random")
+MATERIALS = "auto"
+
 #: The RGB look of new frames (chocaff.scene.look): environment light, plane shadows, camera effects.
 LIGHT = "environment"
 SHADOWS = True

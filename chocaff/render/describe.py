@@ -85,6 +85,10 @@ class FrameDescriber:
         skin, look_arm, notes = self._skin(streams, grasp)
         if look_arm is not None:
             meshes[1] = replace(meshes[1], appearance=look_arm)
+        if cfg.materials == "random":  # after the pose: materials change no label, so no pose is resampled
+            meshes[0] = replace(meshes[0], material=self._random_material(streams, lm))
+            clutter_meshes = [replace(m, material=self._random_material(streams, m.labelled))
+                              if m.role == "container" and m.labelled is not None else m for m in clutter_meshes]
         if clutter_meshes:  # they stand clear of object and arm: the frame's z-buffer again, with them in it
             meshes += clutter_meshes
             views = label_views(self.labels, meshes)
@@ -156,6 +160,12 @@ class FrameDescriber:
                                     camera_from_hand(a, convention="opengl"), INSTANCE_ARM, int(Affordance.ARM),
                                     skin_tone=_tone(grasp)))
         return meshes
+
+    def _random_material(self, streams: FrameStreams, lm: "LabelledMesh") -> dict:
+        """`--materials random`: the container's material for this frame, from the frame's material stream."""
+        from chocaff.scene.random_material import draw_material
+
+        return draw_material(streams["material"], lm.category)
 
     def _tablecloth(self, streams: FrameStreams, bg: "Background"):
         """The frame's tablecloth (backgrounds that show no table, when enabled) and the image rows where

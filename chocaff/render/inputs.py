@@ -76,6 +76,7 @@ def resolve_inputs(config: "RenderConfig") -> RunInputs:
     if not ids:
         raise ChocaffError("no labelled objects (USD with an object_id) found", config.objects or cad_labels_dir())
     objects: dict[int, ObjectRef] = {}
+    texture_notes: list[str] = []
     for oid in ids:
         path = library.path_for(oid)
         info = read_usd_info(path)
@@ -84,6 +85,13 @@ def resolve_inputs(config: "RenderConfig") -> RunInputs:
         except ValueError as exc:
             raise ChocaffError(str(exc), path) from None
         objects[oid] = ObjectRef(oid, Path(path).resolve(), cat)
+        if isinstance((info.get("material") or {}).get("textures"), dict) and config.materials != "random":
+            from chocaff.mesh.usd_io import texture_problems
+
+            for problem in texture_problems(path):  # one line each, naming the file; never a silent grey
+                if config.materials == "scan":
+                    raise ChocaffError(f"{problem} (--materials scan draws every scan with its own texture)", path)
+                texture_notes.append(f"object {oid}: {problem} ({Path(path).name})")
     by_object: dict[int, list[int]] = {}
     for g in grasps.values():
         if g.object_id in objects:
@@ -99,7 +107,8 @@ def resolve_inputs(config: "RenderConfig") -> RunInputs:
     if config.limit is not None:
         frames = frames[: max(0, int(config.limit))]
     notes = (tuple(f"{name} records no object id: rendered as object {oid}" for name, oid in assigned.items())
-             + fit_notes + tuple(f"object {oid} has no grasps: table-top frames only" for oid in ids if oid not in by_object))
+             + fit_notes + tuple(texture_notes)
+             + tuple(f"object {oid} has no grasps: table-top frames only" for oid in ids if oid not in by_object))
     arms = arm_infos(grasp_root, grasp_roots, {g.id for g in grasps.values() if g.object_id in objects})
     return RunInputs(objects, {b.name: b for b in bgs}, {g.id: g for g in grasps.values()}, grasp_root, protocol,
                      tuple(frames), dropped, notes, grasp_roots, assigned, arms)

@@ -98,14 +98,25 @@ def _texture_layers(pattern: str, seed: int, size: int) -> tuple[np.ndarray, np.
     return shade, index
 
 
+#: A printed package's paper white and ink (chocaff.scene.printed), beside its own three colours.
+PRINT_WHITE = np.array([0.95, 0.94, 0.91])
+PRINT_INK = np.array([0.08, 0.08, 0.1])
+
+
 def procedural_texture(pattern: str, seed: int, colors: Sequence[Sequence[float]], size: int = TEXTURE_SIZE) -> np.ndarray:
-    """(size, size, 3) uint8 texture. Patterns: stripes, checker, dots, label (a printed band),
-    anything else: cardboard fibre noise. Colours are 0..1 RGB; the first is the base (the second defaults to
+    """(size, size, 3) uint8 texture. Patterns: stripes, checker, dots, label (a printed band), package (a
+    grocery package's whole print, `chocaff.scene.printed`, 512 pixels), anything else: cardboard fibre noise. Colours are 0..1 RGB; the first is the base (the second defaults to
     a darker, the third to a lighter base)."""
     cols = np.asarray(colors if len(colors) else [[0.62, 0.47, 0.30]], dtype=np.float64).reshape(-1, 3)
     c0 = cols[0]
     c1 = cols[1] if len(cols) > 1 else np.clip(c0 * 0.7, 0, 1)
     c2 = cols[2] if len(cols) > 2 else np.clip(c0 * 1.15, 0, 1)
+    if str(pattern or "").lower() == "package":  # a printed grocery package (chocaff.scene.printed)
+        from chocaff.scene.printed import PACKAGE_SIZE, package_layers
+
+        shade, index = package_layers(int(seed), PACKAGE_SIZE)
+        img = np.stack([c0, c1, c2, PRINT_WHITE, PRINT_INK])[index] * shade[:, :, None]
+        return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
     shade, index = _texture_layers(str(pattern or ""), int(seed), int(size))
     img = np.stack([c0, c1, c2])[index] * shade[:, :, None]
     return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
@@ -160,8 +171,14 @@ def surface_of(key: str, mesh: trimesh.Trimesh, material: Mapping[str, Any] | No
     texture = None
     if isinstance(tex, dict):
         seed = int(tex.get("seed", zlib.crc32(key.encode())))
-        texture = procedural_texture(str(tex.get("pattern", "cardboard")), seed, tex.get("colors") or [p["base"]])
-        mesh = box_projected_uv(mesh)
+        pattern = str(tex.get("pattern", "cardboard"))
+        texture = procedural_texture(pattern, seed, tex.get("colors") or [p["base"]])
+        if pattern == "package":  # one whole print per face, upright
+            from chocaff.scene.printed import face_fitted_uv
+
+            mesh = face_fitted_uv(mesh)
+        else:
+            mesh = box_projected_uv(mesh)
     smooth = texture is None and p["kind"] != "cardboard"
     base = (1.0, 1.0, 1.0) if texture is not None else tuple(float(c) for c in p["base"])
     return mesh, Surface(kind=p["kind"], base_colour=base, alpha=float(p["alpha"]), roughness=float(p["roughness"]),

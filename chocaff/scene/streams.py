@@ -1,4 +1,5 @@
-"""One random stream per concern of a frame: pose, cloth, clutter, light, shadow, camera, colour, skin, Cycles.
+"""One random stream per concern of a frame: pose, cloth, clutter, light, shadow, camera, colour, skin, Cycles,
+material.
 
 Why: a frame's draws used to come from one generator in one fixed order, so switching one effect off
 (`--no-shadows`, `--camera-effects none`, `--no-distractors`) shifted every draw after it and changed
@@ -26,6 +27,7 @@ STREAMS: dict[str, int | None] = {
     "colour": 0xC010,
     "skin": 0x5C1A,
     "cycles": 0xC9C1,
+    "material": 0x3A7E,  # `render --materials random` (chocaff.scene.random_material)
 }
 
 
