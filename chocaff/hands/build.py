@@ -77,7 +77,8 @@ def grasp_rows(object_id: int, container, category, *, model: HandModel | None =
     """The six grasps of one container (3 types x right/left), fitted and encoded.
 
     `symmetric`: the container is its own mirror image across the xz plane (the library's are), so a left
-    hand is the right one mirrored. Otherwise the right hand is fitted to the mirrored container and that
+    hand is the right one mirrored. Otherwise the right grasp's mirror image is the left hand when it meets the
+    contact rule on the container itself, else the right hand is fitted to the mirrored container and that
     grasp mirrored back: a left hand on the container itself, meeting the same contact rule.
     `unfitted`: each grasp type is fitted on its own; a type no placement holds is left out and its reason
     recorded here (grasp type -> reason, e.g. "left: no bottom grasp meets ..."); without it, the first such
@@ -100,7 +101,8 @@ def grasp_rows(object_id: int, container, category, *, model: HandModel | None =
             unfitted[gtype] = f"right and left: {exc}"
             continue
         try:
-            left = right if mirrored is None else fit_grasp(mirrored, category, gtype, model)
+            left = right if mirrored is None or _mirror_holds(container, right, model) else fit_grasp(
+                mirrored, category, gtype, model)
         except ValueError as exc:
             if unfitted is None:
                 raise ValueError(f"object {object_id}: {exc}") from None
@@ -148,6 +150,13 @@ def grasp_rows(object_id: int, container, category, *, model: HandModel | None =
             }
             out.append(BuiltGrasp(gid, row, glb))
     return out
+
+
+def _mirror_holds(container, right: FittedGrasp, model: HandModel) -> bool:
+    """The right grasp's mirror image (a left hand) meets the contact rule on the container itself: a container
+    (nearly) symmetric about its xz plane needs no left-hand fit of its own."""
+    verts, _ = mirror_y(right.vertices, right.faces)
+    return grasp_metrics(container, verts, right.fingertips, rule=model.contact_rule).valid
 
 
 def write_tables(out: Path, rows: list[dict], model: HandModel, extra: dict | None = None) -> None:

@@ -11,7 +11,8 @@ folder), so an edited mesh or another arm gets new grasps and an unchanged one
 is never refitted. A file that records no object id is numbered by the run
 (chocaff.mesh.label_library.assign_object_ids); its grasp ids follow that id,
 which its bytes do not hold, so its folder also names the id
-(`<hand>-<16 hex>-id<N>`). Left hands are fitted on the mirrored container and mirrored back:
+(`<hand>-<16 hex>-id<N>`). Left hands are the right ones mirrored where that image meets the contact rule on the
+container itself, else fitted on the mirrored container and mirrored back:
 a user's mesh need not be symmetric as the library's are.
 """
 

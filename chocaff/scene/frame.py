@@ -55,7 +55,9 @@ class FrameMesh:
     affordance). The object-alone pass (CHOC-AFF's `affordance` image, CHOC's amodal NOCS) draws every
     mesh but the arms, distractors as background."""
 
-    key: str  # cache key: the same key always means the same mesh and material ("object:29", "grasp:12")
+    key: str  # cache key: the same key always means the same mesh, UVs and USD material ("object:29:<digest>");
+    # `--materials random` gives a mesh another material per frame: the surface caches add the material's digest
+    # (chocaff.scene.materials.surface_key)
     role: str  # one of ROLES
     mesh: "trimesh.Trimesh"
     camera_from_mesh: np.ndarray
