@@ -56,12 +56,15 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=16, help="N: each side renders N and 2N frames")
     ap.add_argument("--workers", type=int, default=1)
     ap.add_argument("--before", default="1a8f04c", help="git revision of the 'before' tree (chocaff 0.2)")
+    ap.add_argument("--before-tree", type=Path, default=None,
+                    help="an extracted 'before' source tree (e.g. `git archive REV | tar -x -C DIR`) instead of --before")
     ap.add_argument("--full", action="store_true", help="also time the whole default run of each side")
     args = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="chocaff-bench-default-"))
-    before = work / "before-src"
-    subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(before), args.before], check=True,
-                   capture_output=True)
+    before = args.before_tree.resolve() if args.before_tree is not None else work / "before-src"
+    if args.before_tree is None:
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(before), args.before], check=True,
+                       capture_output=True)
     try:
         print(f"load before: {os.getloadavg()}  (machine: {os.cpu_count()} cores)", flush=True)
         times: dict[str, dict[int, tuple[float, float]]] = {"before": {}, "after": {}}
@@ -88,7 +91,8 @@ def main() -> None:
             print(f"whole default run, after/before rate by CPU per frame: {full['before'] / full['after']:.2f}x")
         print(f"load after: {os.getloadavg()}")
     finally:
-        subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(before)], capture_output=True)
+        if args.before_tree is None:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(before)], capture_output=True)
         shutil.rmtree(work, ignore_errors=True)
 
 

@@ -66,7 +66,7 @@ def _crop(rgb: np.ndarray, obj: np.ndarray, size: int) -> np.ndarray:
 
     ys, xs = np.nonzero(obj)
     cy, cx = (ys.min() + ys.max()) / 2, (xs.min() + xs.max()) / 2
-    half = int(max(ys.ptp(), xs.ptp()) * 0.9) + 8
+    half = int(max(np.ptp(ys), np.ptp(xs)) * 0.9) + 8
     pad = np.pad(rgb, ((half, half), (half, half), (0, 0)), mode="edge")
     y0, x0 = int(cy), int(cx)
     win = pad[y0:y0 + 2 * half, x0:x0 + 2 * half]

@@ -6,12 +6,13 @@ and the procedural stand-ins of `chocaff.mesh.library` look like toys beside the
 `sweethome3d-furniture` package ships zipped furniture libraries (`.sh3f`) whose models are CC0 (Blend Swap
 CC-0) or CC-BY 3.0 (Blend Swap CC-BY, Kator Legaz, Scopia), each with its author, sized in centimetres by the
 library's catalogue. Each row below names one model, the size the catalogue gives it (the model is scaled
-uniformly to that height, so it stands at its real size), its CHOC category, its licence and author. Ids
+uniformly to that height, so it stands at its real size, then placed in the library's frame: base centre at the
+origin, a handle along +x, `library_frame`), its CHOC category, its licence and author. Ids
 start at `chocaff.mesh.label_library.OWN_ID_BASE` (1000): CHOC's 48 ids and categories stay the CHOC-AFF
 protocol's (`manifests/choc_aff.toml`).
 
 Run: ``apt-get download sweethome3d-furniture && dpkg -x sweethome3d-furniture_*.deb DEB`` then
-``python -m chocaff.mesh.real_models DEB/usr/share/sweethome3d/furniture cad_labels``: unzips each library,
+``python -m chocaff.commands.real_models DEB/usr/share/sweethome3d/furniture cad_labels``: unzips each library,
 labels each model (`chocaff.commands.label_mesh.label_one`, as `label-mesh --up y` would: the models are y
 up) and writes `<id>_<name>.usdc` with its texture maps beside it, the rows of `object_datastructure.json`
 and `ATTRIBUTION.md`. `chocaff build-grasps --objects 1000-1011 --add` then fits their grasps.
@@ -19,7 +20,6 @@ and `ATTRIBUTION.md`. `chocaff build-grasps --objects 1000-1011 --add` then fits
 
 from __future__ import annotations
 
-import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -95,36 +95,35 @@ def material_kind(material: dict[str, Any] | None, model: RealModel) -> dict[str
     return out
 
 
-def import_model(model: RealModel, obj: Path, out: Path) -> tuple[dict[str, Any], list[Path]]:
-    """Label one extracted model and write its USD (and maps) into `out`; returns its index row and files."""
+def library_frame(mesh) -> "np.ndarray":
+    """The 4x4 that puts a model in the library's frame (`chocaff.mesh.revolve`): the centre of its base (the
+    lowest 15% of its height, where no handle reaches) on the z axis, the base at z = 0, and a handle, if any,
+    pointing along +x (the grasp placements keep the hand off +x)."""
     import numpy as np
 
-    from chocaff.commands.label_mesh import label_one
-    from chocaff.mesh.labelled import LabelledMesh
-    from chocaff.mesh.usd_io import write_labelled_usd
-
-    lm, method, loaded = label_one(obj, category=model.category, object_id=model.object_id, up="y", unit="m",
-                                   overrides_path=None, params=None, scale_to_height=model.size_cm[2] / 100.0)
-    meta = dict(lm.meta)
-    meta["material"] = material_kind(meta.get("material"), model)
-    meta["licence"] = {"licence": model.licence, "author": model.author, "source": model.source,
-                       "library": f"sweethome3d-furniture: {model.library}.sh3f", "file": model.obj}
-    lm = LabelledMesh(lm.mesh, lm.labels, lm.category, model.object_id, model.name, meta)
-    usd = out / file_name(model)
-    files = write_labelled_usd(usd, lm, source_name=f"{model.library}.sh3f:{model.obj}", source_sha256=loaded.sha256,
-                               method=method)
-    ext = np.asarray(lm.mesh.extents)
-    row = {"id": model.object_id, "category": int(lm.category), "name": model.name, "kind": model.kind,
-           "width": round(float(ext[0]), 6), "height": round(float(ext[2]), 6), "depth": round(float(ext[1]), 6),
-           "file": usd.name, "material": meta["material"], "faces": int(len(lm.mesh.faces)),
-           "licence": model.licence, "author": model.author}
-    return row, files
+    v = np.asarray(mesh.vertices, dtype=np.float64)
+    z0, h = v[:, 2].min(), np.ptp(v[:, 2])
+    low = v[v[:, 2] <= z0 + 0.15 * h]
+    centre = (low[:, :2].min(axis=0) + low[:, :2].max(axis=0)) / 2
+    xy = v[:, :2] - centre
+    r = np.linalg.norm(xy, axis=1)
+    base_r = float(np.linalg.norm(low[:, :2] - centre, axis=1).max())
+    turn = 0.0
+    far = int(np.argmax(r))
+    body = np.median(r[v[:, 2] > z0 + 0.5 * h]) if (v[:, 2] > z0 + 0.5 * h).any() else base_r
+    if r[far] > max(base_r, body) + 0.012:  # something reaches well beyond the body: a handle
+        turn = -float(np.arctan2(xy[far, 1], xy[far, 0]))
+    c, s = np.cos(turn), np.sin(turn)
+    out = np.eye(4)
+    out[:2, :2] = [[c, -s], [s, c]]
+    out[:3, 3] = out[:3, :3] @ -np.array([centre[0], centre[1], z0])
+    return out
 
 
 def attribution(models: tuple[RealModel, ...] = MODELS) -> str:
     """ATTRIBUTION.md: every imported model with its licence and author (CC-BY asks for exactly this)."""
     lines = ["# Attribution of the real models (ids 1000 and up)", "",
-             "Imported from Debian's `sweethome3d-furniture` package by `python -m chocaff.mesh.real_models`, scaled to "
+             "Imported from Debian's `sweethome3d-furniture` package by `python -m chocaff.commands.real_models`, scaled to "
              "their catalogue size and labelled by chocaff's labeller (the labels and USD files are chocaff's; "
              "the geometry and textures are the authors').", "",
              "| id | file | model | author | licence | library |", "|---|---|---|---|---|---|"]
@@ -135,38 +134,3 @@ def attribution(models: tuple[RealModel, ...] = MODELS) -> str:
               "https://creativecommons.org/licenses/by/3.0/us/ ; CC0-1.0: "
               "https://creativecommons.org/publicdomain/zero/1.0/", ""]
     return "\n".join(lines)
-
-
-def main(argv: list[str] | None = None) -> None:  # pragma: no cover - a maintainer's one-off
-    import sys
-    import tempfile
-
-    from chocaff.commands.library import INDEX_FILE, _read_index
-    from chocaff.core.atomic import write_json, write_text
-    from chocaff.core.errors import ChocaffError
-
-    args = list(sys.argv[1:] if argv is None else argv)
-    furniture, out = Path(args[0]), Path(args[1])
-    only = {int(a) for a in args[2:]}
-    index = _read_index(out / INDEX_FILE)
-    with tempfile.TemporaryDirectory() as tmp:
-        for model in MODELS:
-            if only and model.object_id not in only:
-                continue
-            folder = Path(tmp) / model.library
-            if not folder.is_dir():
-                with zipfile.ZipFile(furniture / f"{model.library}.sh3f") as z:
-                    z.extractall(folder)
-            try:
-                row, files = import_model(model, folder / model.obj, out)
-            except ChocaffError as exc:
-                print(f"{model.object_id} {model.name}: skipped ({exc})")
-                continue
-            index[model.object_id] = row
-            print(f"{model.object_id} {model.name}: {row['faces']} faces, {', '.join(f.name for f in files)}")
-    write_json(out / INDEX_FILE, {"objects": [index[k] for k in sorted(index)]})
-    write_text(out / ATTRIBUTION_FILE, attribution())
-
-
-if __name__ == "__main__":  # pragma: no cover
-    main()

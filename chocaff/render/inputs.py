@@ -65,10 +65,12 @@ def resolve_inputs(config: "RenderConfig") -> RunInputs:
         bgs = tuple(b for b in bgs if b.name in set(config.background_names))
     grasp_root = None if config.grasps is None else Path(config.grasps)
     grasps = read_grasp_table(grasp_root)
+    found = read_label_library(config.objects or cad_labels_dir(), unnumbered_ok=True)
+    if grasp_root is None:
+        grasps = bundled_grasps_for(found.paths, grasps)
     # files that record no object id get one clear of the folder's other ids and of the grasp table's objects
     # and grasp ids (their fitted grasps are numbered 6 x id + 0..5): chocaff.mesh.label_library.assign_object_ids
-    library = read_label_library(config.objects or cad_labels_dir(), unnumbered_ok=True).numbered(
-        taken={g.object_id for g in grasps.values()}, grasp_ids=grasps)
+    library = found.numbered(taken={g.object_id for g in grasps.values()}, grasp_ids=grasps)
     ids = sorted(library.paths)
     if config.object_ids is not None:
         library.require(config.object_ids)
@@ -112,6 +114,18 @@ def resolve_inputs(config: "RenderConfig") -> RunInputs:
     arms = arm_infos(grasp_root, grasp_roots, {g.id for g in grasps.values() if g.object_id in objects})
     return RunInputs(objects, {b.name: b for b in bgs}, {g.id: g for g in grasps.values()}, grasp_root, protocol,
                      tuple(frames), dropped, notes, grasp_roots, assigned, arms)
+
+
+def bundled_grasps_for(paths: "dict[int, Path]", grasps: "dict[int, Grasp]") -> "dict[int, Grasp]":
+    """The bundled grasp rows that hold this run's containers: CHOC's ids (0..47) mean CHOC's objects whatever
+    file carries them, but a real model's rows (ids from 1000, chocaff.mesh.real_models) were fitted to that
+    bundled file only; a user's own container that records one of those ids gets grasps of its own."""
+    from chocaff.core.assets import cad_labels_dir
+    from chocaff.mesh.label_library import OWN_ID_BASE
+
+    library = cad_labels_dir().resolve()
+    mine = {oid for oid, p in paths.items() if oid >= OWN_ID_BASE and Path(p).resolve().parent == library}
+    return {gid: g for gid, g in grasps.items() if g.object_id < OWN_ID_BASE or g.object_id in mine}
 
 
 def _own_grasps(objects, ids, by_object, grasps, assigned=frozenset()):
