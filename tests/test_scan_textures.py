@@ -277,3 +277,37 @@ def test_random_material_variants_are_a_pure_function_of_category_and_variant():
             assert all(m["kind"] == "cardboard" and "texture" in m for m in mats)
     rng = np.random.default_rng(0)
     assert draw_material(rng, Category.STEM)["kind"] in ("glass", "plastic", "metal")
+
+
+def test_normal_and_roughness_maps_travel_with_the_base_colour(tmp_path):
+    """A GLB's normalTexture and metallicRoughnessTexture (roughness in G) come out of label-mesh as their own PNGs
+    and shaders, and the drawn surface carries them (both backends read Surface.normal_texture/roughness_texture)."""
+    from pxr import Usd, UsdShade
+
+    from chocaff.mesh.usd_io import read_labelled_usd, read_usd_info
+    from chocaff.scene.materials import surface_of
+
+    v, f, uv = _split_box()
+    verts = v[f].reshape(-1, 3)
+    normal = np.zeros((8, 8, 3), np.uint8)
+    normal[:] = (128, 128, 255)  # flat
+    mr = np.zeros((8, 8, 3), np.uint8)
+    mr[:, :, 1] = 200  # roughness 0.78
+    mat = trimesh.visual.material.PBRMaterial(baseColorTexture=Image.open(_texture_path(tmp_path)),
+                                              normalTexture=Image.fromarray(normal),
+                                              metallicRoughnessTexture=Image.fromarray(mr))
+    mesh = trimesh.Trimesh(verts, np.arange(len(verts)).reshape(-1, 3), process=False,
+                           visual=trimesh.visual.TextureVisuals(uv=uv.reshape(-1, 2), material=mat))
+    mesh.export(tmp_path / "maps.glb")
+    out = tmp_path / "maps.usda"
+    _label(tmp_path / "maps.glb", out, "--up", "z")
+    maps = read_usd_info(out)["material"]["textures"]
+    assert set(maps) == {"base_color", "normal", "roughness"}
+    stage = Usd.Stage.Open(str(out))
+    surface = UsdShade.Shader(stage.GetPrimAtPath(f"/{stage.GetDefaultPrim().GetName()}/Looks/material/PreviewSurface"))
+    for name in ("diffuseColor", "normal", "roughness"):
+        assert surface.GetInput(name).HasConnectedSource(), name
+    lm = read_labelled_usd(out)
+    _, s = surface_of("k", lm.mesh, lm.meta["material"])
+    assert s.texture is not None and s.normal_texture is not None and s.roughness_texture is not None
+    assert int(np.median(s.roughness_texture)) == 200 and tuple(s.normal_texture[0, 0]) == (128, 128, 255)

@@ -1,5 +1,8 @@
 """`chocaff label-mesh`: label a container mesh's faces (graspable / contain) and write OpenUSD.
 
+A scan keeps its texture: the maps its file names (chocaff.mesh.textures) are written beside the USD and named by
+its material (chocaff.mesh.usd_io); a map that is missing or unreadable is one warning line naming the file.
+
 All-or-nothing: every input is read, labelled and rendered in memory first, and
 files are written only when all of them succeeded, each atomically; if a write
 fails, the files this run already wrote are removed again.
@@ -191,7 +194,8 @@ def register(app: typer.Typer) -> None:
         gl: str = typer.Option("auto", "--gl", help="OpenGL platform for --preview: auto, egl or osmesa."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No per-file summary."),
     ) -> None:
-        """Label every face of container meshes as graspable or contain and write labelled OpenUSD."""
+        """Label every face of container meshes as graspable or contain and write labelled OpenUSD (with the scan's
+        texture maps beside it)."""
         from chocaff.mesh.meshio import parse_category, size_warning
 
         fmt_l = fmt.lower().lstrip(".")

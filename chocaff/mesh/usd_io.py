@@ -200,7 +200,7 @@ def _write_map_shaders(stage, mat, surface, maps: dict) -> None:
 
     reader = UsdShade.Shader.Define(stage, mat.GetPath().AppendChild("st_reader"))
     reader.CreateIdAttr("UsdPrimvarReader_float2")
-    reader.CreateInput("varname", Sdf.ValueTypeNames.Token).Set("st")
+    reader.CreateInput("varname", Sdf.ValueTypeNames.String).Set("st")  # string: UsdPreviewSurface spec 2.5
     st = reader.CreateOutput("result", Sdf.ValueTypeNames.Float2)
     for role in sorted(maps):
         if role not in _MAP_INPUTS:
