@@ -88,3 +88,15 @@ def test_default_protocol_uses_both_and_choc_aff_keeps_chocs_48():
     ids = {m.object_id for m in MODELS}
     assert ids <= set(default.universe_objects) and set(range(48)) <= set(default.universe_objects)
     assert not ids & set(choc.universe_objects or ())
+
+
+def test_a_users_container_recording_a_real_models_id_does_not_get_its_grasps(tmp_path, table):
+    """The bundled rows of object 1000 were fitted to the bundled coffee cup; a user's own file that records id
+    1000 (label-mesh's first free id) must be fitted its own, while CHOC's ids keep CHOC's rows."""
+    from chocaff.render.inputs import bundled_grasps_for
+
+    bundled = bundled_grasps_for({1000: LIB / file_name(MODELS[0]), 5: tmp_path / "five.usdc"}, table)
+    assert {g.object_id for g in bundled.values()} >= {1000, 5}
+    users = bundled_grasps_for({1000: tmp_path / "cup.usdc"}, table)
+    assert 1000 not in {g.object_id for g in users.values()}
+    assert {g.object_id for g in users.values()} >= set(range(48))
