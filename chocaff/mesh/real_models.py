@@ -22,7 +22,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    import numpy as np
 
 #: Licences as the libraries state them (their LICENSE files and catalogue headers).
 CC0 = "CC0-1.0"

@@ -92,8 +92,10 @@ def attach(mesh: trimesh.Trimesh, uv: np.ndarray, maps: dict[str, np.ndarray]) -
 def normalise(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
     """`mesh` with its maps as one PBR material (an OBJ's SimpleMaterial image becomes the base colour)."""
     maps = maps_of(mesh)
-    if maps and not isinstance(mesh.visual.material, trimesh.visual.material.PBRMaterial):
-        attach(mesh, mesh.visual.uv, maps)
+    visual = mesh.visual
+    if maps and isinstance(visual, trimesh.visual.TextureVisuals) and not isinstance(
+            visual.material, trimesh.visual.material.PBRMaterial):
+        attach(mesh, np.asarray(visual.uv), maps)
     return mesh
 
 
@@ -138,7 +140,7 @@ def _check_image(image: Path, what: str) -> list[str]:
 
 
 def _mtl_files(obj: Path) -> list[Path]:
-    out = []
+    out: list[Path] = []
     with open(obj, "rb") as fh:
         for raw in fh:
             line = raw.decode("utf-8", "replace").strip()
@@ -149,7 +151,7 @@ def _mtl_files(obj: Path) -> list[Path]:
 
 def _mtl_maps(mtl: Path) -> list[tuple[str, str]]:
     """(role, file name) of each map statement in an MTL file (options such as `-bm 1.0` skipped)."""
-    out = []
+    out: list[tuple[str, str]] = []
     for raw in mtl.read_text("utf-8", "replace").splitlines():
         words = raw.strip().split()
         if len(words) < 2 or words[0].lower() not in _MTL_MAPS:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Mapping
 
 from chocaff.core.classes import Category
 from chocaff.core.errors import ChocaffError
@@ -116,7 +116,7 @@ def resolve_inputs(config: "RenderConfig") -> RunInputs:
                      tuple(frames), dropped, notes, grasp_roots, assigned, arms)
 
 
-def bundled_grasps_for(paths: "dict[int, Path]", grasps: "dict[int, Grasp]") -> "dict[int, Grasp]":
+def bundled_grasps_for(paths: "Mapping[int, Path]", grasps: "Mapping[int, Grasp]") -> "dict[int, Grasp]":
     """The bundled grasp rows that hold this run's containers: CHOC's ids (0..47) mean CHOC's objects whatever
     file carries them, but a real model's rows (ids from 1000, chocaff.mesh.real_models) were fitted to that
     bundled file only; a user's own container that records one of those ids gets grasps of its own."""
