@@ -311,3 +311,28 @@ def test_normal_and_roughness_maps_travel_with_the_base_colour(tmp_path):
     _, s = surface_of("k", lm.mesh, lm.meta["material"])
     assert s.texture is not None and s.normal_texture is not None and s.roughness_texture is not None
     assert int(np.median(s.roughness_texture)) == 200 and tuple(s.normal_texture[0, 0]) == (128, 128, 255)
+
+
+@needs_blender
+def test_cycles_draws_the_texture_on_the_right_faces(tmp_path):
+    """The same two views as the raster test, through Cycles (the worker gets the scan's own image and UVs)."""
+    from chocaff.core.camera import Intrinsics
+    from chocaff.mesh.usd_io import read_labelled_usd
+    from chocaff.render.cycles import CyclesBackend, CyclesOptions, layers_from_passes
+    from chocaff.scene.frame import FrameMesh
+    from chocaff.scene.lighting import draw_flat_lighting
+    from test_cycles import _frame
+
+    lm = read_labelled_usd(_box_usd(tmp_path))
+    k = Intrinsics(fx=200.0, fy=200.0, cx=40.0, cy=30.0, width=80, height=60)
+    light = draw_flat_lighting(np.random.default_rng(0))
+    cycles = CyclesBackend(CyclesOptions(samples=8, denoise=False), 1)
+    try:
+        images = {}
+        for side in (1, -1):
+            frame = _frame([FrameMesh("object:box", "object", lm.mesh, _camera_looking_at(side), 1,
+                                      material=lm.meta["material"])], light, k=k)
+            images[side] = layers_from_passes(cycles.render(frame).passes, frame.photo)[0]
+    finally:
+        cycles.close()
+    _assert_sides(images)
