@@ -2,6 +2,7 @@
 
     bash .ci/setup bench && .venv/bin/python benchmarks/bench_default.py                 # 16 + 32 frames per side
     .venv/bin/python benchmarks/bench_default.py --frames 24 --before 1a8f04c --full    # + the whole default run
+    .venv/bin/python benchmarks/bench_default.py --frames 8 --before-tree B   # B: `git archive REV | tar -x -C B`
 
 "before" is `chocaff render` of chocaff 0.2 (git revision `--before`, default 1a8f04c: procedural arm, 9 photos, no
 tablecloth or distractors), checked out into a temporary git worktree; "after" is this tree's `chocaff render` with
