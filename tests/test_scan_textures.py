@@ -336,3 +336,17 @@ def test_cycles_draws_the_texture_on_the_right_faces(tmp_path):
     finally:
         cycles.close()
     _assert_sides(images)
+
+
+def test_a_usd_input_with_a_uvtexture_keeps_it(tmp_path):
+    """label-mesh on a USD whose PreviewSurface reads a UsdUVTexture (here: a labelled USD, relabelled into another
+    folder): the image is found through the shader network and written beside the new file."""
+    from chocaff.mesh.usd_io import read_usd_info
+
+    first = _box_usd(tmp_path)
+    again = tmp_path / "again" / "box2.usdc"
+    again.parent.mkdir()
+    _label(first, again)
+    rec = read_usd_info(again)["material"]["textures"]["base_color"]
+    assert rec["file"] == "box2.base_color.png" and (again.parent / rec["file"]).is_file()
+    assert rec["sha256"] == read_usd_info(first)["material"]["textures"]["base_color"]["sha256"]  # same pixels
