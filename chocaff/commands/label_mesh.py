@@ -1,5 +1,8 @@
 """`chocaff label-mesh`: label a container mesh's faces (graspable / contain) and write OpenUSD.
 
+A scan keeps its texture: the maps its file names (chocaff.mesh.textures) are written beside the USD and named by
+its material (chocaff.mesh.usd_io); a map that is missing or unreadable is one warning line naming the file.
+
 All-or-nothing: every input is read, labelled and rendered in memory first, and
 files are written only when all of them succeeded, each atomically; if a write
 fails, the files this run already wrote are removed again.
@@ -103,8 +106,10 @@ def plan_ids(usds: list[Path], recorded: list[int | None], *, recursive: bool = 
 
 
 def label_one(source: Path, *, category: str, object_id: int | None, up: str, unit: str,
-              overrides_path: Path | None, thicken_mm: float = 0.0, params: dict[str, Any] | None = None):
-    """(LabelledMesh, method, loaded) for one input file; raises ChocaffError naming it."""
+              overrides_path: Path | None, thicken_mm: float = 0.0, params: dict[str, Any] | None = None,
+              scale_to_height: float | None = None):
+    """(LabelledMesh, method, loaded) for one input file; raises ChocaffError naming it. `scale_to_height`:
+    scale the converted mesh uniformly to this height in metres (a model whose catalogue gives its size)."""
     import numpy as np
 
     from chocaff.mesh.labelled import LabelledMesh
@@ -121,6 +126,14 @@ def label_one(source: Path, *, category: str, object_id: int | None, up: str, un
     loaded = read_mesh(source, category=cat, up=up, unit=unit)
     if len(loaded.mesh.faces) > MAX_FACES:  # formats without a usable header count (USD, odd files)
         raise ChocaffError(too_many_faces(len(loaded.mesh.faces)), source)
+    if scale_to_height is not None:
+        from dataclasses import replace
+
+        scaled = loaded.mesh.copy()
+        factor = float(scale_to_height) / max(float(scaled.extents[2]), 1e-12)
+        scaled.apply_scale(factor)
+        loaded = replace(loaded, mesh=scaled, conversion={**loaded.conversion, "scale_to_height_m": float(scale_to_height),
+                                                          "height_scale": factor, "changed": True})
     result = label_faces(loaded.mesh, cat, **(params or {}))
     labels = result.labels
     mesh = loaded.mesh
@@ -157,6 +170,13 @@ def label_one(source: Path, *, category: str, object_id: int | None, up: str, un
     return lm, result.method, loaded
 
 
+def _maps(lm) -> list[str]:
+    """The texture roles a labelled mesh carries (written beside its USD)."""
+    from chocaff.mesh.textures import maps_of
+
+    return sorted(maps_of(lm.mesh))
+
+
 def register(app: typer.Typer) -> None:
     @app.command("label-mesh")
     def label_mesh(
@@ -174,7 +194,8 @@ def register(app: typer.Typer) -> None:
         gl: str = typer.Option("auto", "--gl", help="OpenGL platform for --preview: auto, egl or osmesa."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No per-file summary."),
     ) -> None:
-        """Label every face of container meshes as graspable or contain and write labelled OpenUSD."""
+        """Label every face of container meshes as graspable or contain and write labelled OpenUSD (with the scan's
+        texture maps beside it)."""
         from chocaff.mesh.meshio import parse_category, size_warning
 
         fmt_l = fmt.lower().lstrip(".")
@@ -226,8 +247,8 @@ def register(app: typer.Typer) -> None:
             for job, lm, method, loaded, png, seconds, assigned in numbered:
                 from chocaff.mesh.usd_io import write_labelled_usd
 
-                write_labelled_usd(job.usd, lm, source_name=job.source.name, source_sha256=loaded.sha256, method=method)
-                written.append(job.usd)
+                written.extend(write_labelled_usd(job.usd, lm, source_name=job.source.name,
+                                                  source_sha256=loaded.sha256, method=method))
                 if png is not None and job.preview is not None:
                     from chocaff.core.images import write_png
 
@@ -243,8 +264,10 @@ def register(app: typer.Typer) -> None:
                     share = 100 * areas[2] / max(areas[1] + areas[2], 1e-30)
                     conv = "" if not loaded.conversion.get("changed") else (
                         f", converted (up {loaded.conversion['up']}, scale {loaded.conversion['scale']:g})")
+                    maps = _maps(lm)
+                    tex = f", texture {'+'.join(maps)}" if maps else ""
                     typer.echo(f"{job.source} -> {job.usd}: {len(lm.mesh.faces)} faces, contain {share:.1f}% of area"
-                               f"{conv}, object id {lm.object_id}{' (assigned)' if assigned else ''} ({seconds:.1f} s)")
+                               f"{conv}{tex}, object id {lm.object_id}{' (assigned)' if assigned else ''} ({seconds:.1f} s)")
         except BaseException:
             for p in written:
                 p.unlink(missing_ok=True)

@@ -73,26 +73,46 @@ def _r(x: float, nd: int = 6) -> float:
 
 
 def grasp_rows(object_id: int, container, category, *, model: HandModel | None = None,
-               symmetric: bool = True) -> list[BuiltGrasp]:
+               symmetric: bool = True, unfitted: dict[str, str] | None = None,
+               types: Iterable[str] = GRASP_TYPES) -> list[BuiltGrasp]:
     """The six grasps of one container (3 types x right/left), fitted and encoded.
 
     `symmetric`: the container is its own mirror image across the xz plane (the library's are), so a left
-    hand is the right one mirrored. Otherwise the right hand is fitted to the mirrored container and that
-    grasp mirrored back: a left hand on the container itself, meeting the same contact rule."""
+    hand is the right one mirrored. Otherwise the right grasp's mirror image is the left hand when it meets the
+    contact rule on the container itself, else the right hand is fitted to the mirrored container and that
+    grasp mirrored back: a left hand on the container itself, meeting the same contact rule.
+    `unfitted`: each grasp type is fitted on its own; a type no placement holds is left out and its reason
+    recorded here (grasp type -> reason, e.g. "left: no bottom grasp meets ..."); without it, the first such
+    type raises ValueError (naming the object). `types`: only these grasp types (the others are not tried)."""
     model = model or hand_model()
     mirrored = None
     if not symmetric:
         mirrored = container.copy()
         mirrored.vertices, mirrored.faces = mirror_y(container.vertices, container.faces)
     out: list[BuiltGrasp] = []
+    wanted = set(types)
     for t, gtype in enumerate(GRASP_TYPES):
+        if gtype not in wanted:
+            continue
         try:
             right: FittedGrasp = fit_grasp(container, category, gtype, model)
-            left = right if mirrored is None else fit_grasp(mirrored, category, gtype, model)
         except ValueError as exc:
-            raise ValueError(f"object {object_id}: {exc}") from None
+            if unfitted is None:
+                raise ValueError(f"object {object_id}: {exc}") from None
+            unfitted[gtype] = f"right and left: {exc}"
+            continue
+        try:
+            left = right if mirrored is None or _mirror_holds(container, right, model) else fit_grasp(
+                mirrored, category, gtype, model)
+        except ValueError as exc:
+            if unfitted is None:
+                raise ValueError(f"object {object_id}: {exc}") from None
+            unfitted[gtype] = f"left: {exc}"
+            left = None
         for side, side_name in enumerate(HAND_SIDES):
             fit = right if side == 0 else left
+            if fit is None:  # the right hand holds it, the left (fitted on the mirror image) does not
+                continue
             if side == 0:
                 verts, faces = fit.vertices, fit.faces
                 arm = fit.arm_direction
@@ -133,6 +153,13 @@ def grasp_rows(object_id: int, container, category, *, model: HandModel | None =
     return out
 
 
+def _mirror_holds(container, right: FittedGrasp, model: HandModel) -> bool:
+    """The right grasp's mirror image (a left hand) meets the contact rule on the container itself: a container
+    (nearly) symmetric about its xz plane needs no left-hand fit of its own."""
+    verts, _ = mirror_y(right.vertices, right.faces)
+    return grasp_metrics(container, verts, right.fingertips, rule=model.contact_rule).valid
+
+
 def write_tables(out: Path, rows: list[dict], model: HandModel, extra: dict | None = None) -> None:
     """The three CHOC-layout tables of a grasp folder (written after its meshes, so an interrupted build keeps
     the previous tables)."""
@@ -153,28 +180,57 @@ def build_grasp_folder(
     *,
     progress: Callable[[int, str], None] | None = None,
     model: HandModel | None = None,
+    keep_others: bool = False,
+    library_dir: str | Path | None = None,
 ) -> list[dict]:
     """Fit and write all grasps of the bundled library into `out` (e.g. cad_labels/grasps).
 
-    Every file is written atomically; the tables are written last, so an
-    interrupted build leaves the previous tables in place.
+    Ids 0..47 are the procedural containers (`chocaff.mesh.library`, symmetric: a left hand is the right one
+    mirrored; every type must fit). Ids from 1000 are the library's real models (`chocaff.mesh.real_models`,
+    read from `library_dir`, default the bundled cad_labels/): each grasp type is fitted on its own, for each
+    hand on the model itself, and a type that does not fit is left out and recorded under the table's
+    `unfitted` ({"<object id>": {grasp type: reason}}). `keep_others`: the rows (and meshes) of objects not
+    rebuilt stay in the tables, so adding objects leaves every other grasp as it was.
+    Every file is written atomically; the tables are written last, so an interrupted build leaves the
+    previous tables in place.
     """
+    from chocaff.core.assets import cad_labels_dir
+    from chocaff.core.jsonio import read_json
     from chocaff.core.paths import make_output_dir
     from chocaff.mesh import catalogue, library
+    from chocaff.mesh.label_library import read_label_library
+    from chocaff.mesh.usd_io import read_labelled_usd
 
     out = make_output_dir(out)  # out/meshes: never through a link planted there
     ids = list(range(len(catalogue.SPECS))) if object_ids is None else [int(i) for i in object_ids]
     model = model or hand_model()
     rows: list[dict] = []
+    unfitted: dict[str, dict[str, str]] = {}
+    if keep_others and (out / TABLE_NAME).is_file():
+        raw = read_json(out / TABLE_NAME, "grasp table")
+        rows = [r for r in raw.get("grasps", []) if int(r["object_id"]) not in set(ids)]
+        unfitted = {k: v for k, v in (raw.get("unfitted") or {}).items() if int(k) not in set(ids)}
+    real = None
     for oid in ids:
-        gen = library.generate(oid)
-        built = grasp_rows(oid, gen.mesh, gen.spec.category, model=model)
+        if oid < len(catalogue.SPECS):
+            gen = library.generate(oid)
+            built, name = grasp_rows(oid, gen.mesh, gen.spec.category, model=model), gen.name
+        else:
+            if real is None:
+                real = read_label_library(library_dir or cad_labels_dir())
+            lm = read_labelled_usd(real.path_for(oid))
+            missing: dict[str, str] = {}
+            built = grasp_rows(oid, lm.mesh, lm.category, model=model, symmetric=False, unfitted=missing)
+            name = lm.name
+            if missing:
+                unfitted[str(oid)] = dict(sorted(missing.items()))
         for b in built:
             write_bytes(out / b.row["file"], b.glb)
             rows.append(b.row)
         if progress is not None:
-            progress(oid, gen.name)
-    write_tables(out, rows, model)
+            progress(oid, name)
+    write_tables(out, rows, model, extra={"unfitted": dict(sorted(unfitted.items(), key=lambda kv: int(kv[0])))}
+                 if unfitted else None)
     return rows
 
 

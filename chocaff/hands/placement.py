@@ -4,7 +4,8 @@ Why a fixed list: a grasp only has to look held, and a deterministic list gives
 the same grasp for the same container every time. Bottom: around the lower
 part, forearm pointing down; natural: around the body; top: palm over the
 opening, fingers hooked over the rim. `extra_placements` is a wider grid for the
-containers the first list cannot hold under a strict contact rule.
+containers the first list cannot hold under a strict contact rule. A low, wide container (a dish) is held
+from below first: the palm under its base (`under_placements`).
 """
 
 from __future__ import annotations
@@ -105,6 +106,41 @@ def _top_placement(model: HandModel, shape: Shape, phi: float, gamma: float, rea
 #: Hooked fingers for grasps from above.
 TOP_PRESHAPE = (0.35, 0.9, 0.5)
 
+#: A container no taller than this share of its width is held from below by its base (a dish, a ramekin, a
+#: saucer, a shallow bowl): the palm under it, the fingers curled up round its far side. None of the bundled
+#: cups and glasses is this low (the lowest, mug 34, stands 0.76 of its width), so their grasps stay as fitted.
+LOW_WIDE_RATIO = 0.6
+
+
+def _under_placement(model: HandModel, shape: Shape, phi: float, gamma: float, reach: float, label: str) -> Placement:
+    """Palm under the base, facing up, fingers toward azimuth `phi` tilted up by `gamma`, knuckles `reach`
+    beyond the base's edge: the hand rises until the base rests on the palm."""
+    e = np.array([math.cos(phi), math.sin(phi), 0.0])
+    up = np.array([0.0, 0.0, 1.0])
+    x = math.cos(gamma) * e + math.sin(gamma) * up
+    z = math.sin(gamma) * e - math.cos(gamma) * up  # the palm faces -z: up, into the base
+    y = np.cross(z, x)
+    rot = _frame(x, y, z)
+    knuckle = np.array([model.digit("middle").base[0], 0.0, 0.0])
+    base = shape.radius(0.0, 0.006) or shape.radius(0.0, shape.height)
+    target = e * (base + reach) - up * 0.35
+    start = target - rot @ knuckle
+    return Placement(rot, start, up, label)
+
+
+def low_and_wide(shape: Shape) -> bool:
+    """An open container held from below (see LOW_WIDE_RATIO)."""
+    return shape.category is Category.NONSTEM and shape.height <= LOW_WIDE_RATIO * 2 * shape.radius(0.0, shape.height)
+
+
+def under_placements(model: HandModel, shape: Shape, azimuths: tuple[float, ...], *, lifted: bool = False
+                     ) -> list[Placement]:
+    """Palm-under placements of a low, wide container, in order of preference: a bottom grasp's, or (`lifted`)
+    a natural grasp's, the hand tipped up more and reaching further (a cup carried on its saucer)."""
+    gammas, reaches = ((0.3, 0.45, 0.15), (0.01, 0.0, 0.02)) if lifted else ((0.15, 0.3, 0.0), (0.0, -0.01, 0.01))
+    return [_under_placement(model, shape, phi, gamma, reach, f"under phi={phi:.2f} gamma={gamma:.2f} reach={reach:.3f}")
+            for phi in azimuths for gamma in gammas for reach in reaches]
+
 
 def placements(model: HandModel, shape: Shape, grasp_type: str, tilts: tuple[float, ...] | None = None) -> list[Placement]:
     """The candidate placements of one grasp type, in order of preference (`tilts`: other wrap tilts)."""
@@ -117,6 +153,8 @@ def placements(model: HandModel, shape: Shape, grasp_type: str, tilts: tuple[flo
         azimuths = (-0.5 * math.pi, 0.5 * math.pi, math.pi, 0.75 * math.pi, -0.75 * math.pi)
     else:  # a surface of revolution: the azimuth hardly matters
         azimuths = (-0.5 * math.pi, -0.25 * math.pi)
+    if grasp_type == "bottom" and low_and_wide(shape):
+        out.extend(under_placements(model, shape, azimuths))  # then the wraps below, as for any cup
     if grasp_type in ("natural", "bottom"):
         if cat is Category.STEM:
             stem = _stem_range(shape)
@@ -141,6 +179,8 @@ def placements(model: HandModel, shape: Shape, grasp_type: str, tilts: tuple[flo
             for h in heights:
                 for beta in tilts:
                     out.append(_wrap_placement(model, shape, phi, h, beta, f"{grasp_type} phi={phi:.2f} h={h:.3f} beta={beta:.2f}"))
+        if grasp_type == "natural" and low_and_wide(shape):  # a hand round a dish's side, else carried from below
+            out.extend(under_placements(model, shape, azimuths, lifted=True))
     elif grasp_type == "top":
         if cat is Category.BOX:
             tops: tuple[float, ...] = (0.5 * math.pi, 0.0, -0.5 * math.pi, math.pi)

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Mapping
 
 from chocaff.core.classes import Category
 from chocaff.core.errors import ChocaffError
@@ -66,10 +66,12 @@ def resolve_inputs(config: "RenderConfig") -> RunInputs:
         bgs = tuple(b for b in bgs if b.name in set(config.background_names))
     grasp_root = None if config.grasps is None else Path(config.grasps)
     grasps = read_grasp_table(grasp_root)
+    found = read_label_library(config.objects or cad_labels_dir(), unnumbered_ok=True)
+    if grasp_root is None:
+        grasps = bundled_grasps_for(found.paths, grasps)
     # files that record no object id get one clear of the folder's other ids and of the grasp table's objects
     # and grasp ids (their fitted grasps are numbered 6 x id + 0..5): chocaff.mesh.label_library.assign_object_ids
-    library = read_label_library(config.objects or cad_labels_dir(), unnumbered_ok=True).numbered(
-        taken={g.object_id for g in grasps.values()}, grasp_ids=grasps)
+    library = found.numbered(taken={g.object_id for g in grasps.values()}, grasp_ids=grasps)
     ids = sorted(library.paths)
     if config.object_ids is not None:
         library.require(config.object_ids)
@@ -77,6 +79,7 @@ def resolve_inputs(config: "RenderConfig") -> RunInputs:
     if not ids:
         raise ChocaffError("no labelled objects (USD with an object_id) found", config.objects or cad_labels_dir())
     objects: dict[int, ObjectRef] = {}
+    texture_notes: list[str] = []
     for oid in ids:
         path = library.path_for(oid)
         info = read_usd_info(path)
@@ -85,6 +88,13 @@ def resolve_inputs(config: "RenderConfig") -> RunInputs:
         except ValueError as exc:
             raise ChocaffError(str(exc), path) from None
         objects[oid] = ObjectRef(oid, Path(path).resolve(), cat)
+        if isinstance((info.get("material") or {}).get("textures"), dict) and config.materials != "random":
+            from chocaff.mesh.usd_io import texture_problems
+
+            for problem in texture_problems(path):  # one line each, naming the file; never a silent grey
+                if config.materials == "scan":
+                    raise ChocaffError(f"{problem} (--materials scan draws every scan with its own texture)", path)
+                texture_notes.append(f"object {oid}: {problem} ({Path(path).name})")
     by_object: dict[int, list[int]] = {}
     for g in grasps.values():
         if g.object_id in objects:
@@ -98,10 +108,23 @@ def resolve_inputs(config: "RenderConfig") -> RunInputs:
     frames = plan_frames(pairs, by_object, frames_per_pair=config.frames_per_pair,
                          table_top_fraction=config.table_top_fraction, limit=config.limit)
     notes = (tuple(f"{name} records no object id: rendered as object {oid}" for name, oid in assigned.items())
-             + fit_notes + tuple(f"object {oid} has no grasps: table-top frames only" for oid in ids if oid not in by_object))
+             + fit_notes + tuple(texture_notes)
+             + tuple(f"object {oid} has no grasps: table-top frames only" for oid in ids if oid not in by_object))
     arms = arm_infos(grasp_root, grasp_roots, {g.id for g in grasps.values() if g.object_id in objects})
     return RunInputs(objects, {b.name: b for b in bgs}, {g.id: g for g in grasps.values()}, grasp_root, protocol,
                      tuple(frames), dropped, notes, grasp_roots, assigned, arms)
+
+
+def bundled_grasps_for(paths: "Mapping[int, Path]", grasps: "Mapping[int, Grasp]") -> "dict[int, Grasp]":
+    """The bundled grasp rows that hold this run's containers: CHOC's ids (0..47) mean CHOC's objects whatever
+    file carries them, but a real model's rows (ids from 1000, chocaff.mesh.real_models) were fitted to that
+    bundled file only; a user's own container that records one of those ids gets grasps of its own."""
+    from chocaff.core.assets import cad_labels_dir
+    from chocaff.mesh.label_library import OWN_ID_BASE
+
+    library = cad_labels_dir().resolve()
+    mine = {oid for oid, p in paths.items() if oid >= OWN_ID_BASE and Path(p).resolve().parent == library}
+    return {gid: g for gid, g in grasps.items() if g.object_id < OWN_ID_BASE or g.object_id in mine}
 
 
 def _own_grasps(objects, ids, by_object, grasps, assigned=frozenset()):
@@ -109,7 +132,7 @@ def _own_grasps(objects, ids, by_object, grasps, assigned=frozenset()):
     (chocaff.hands.own; `assigned`: ids this run gave, which the file's bytes do not record); `by_object`
     gains their ids. Returns (grasps, grasp id -> folder, notes)."""
     from chocaff.choc.tables import read_grasp_table as load_table
-    from chocaff.hands.own import own_grasps
+    from chocaff.hands.own import own_grasps, unfitted
 
     roots: dict[int, Path] = {}
     notes: list[str] = []
@@ -129,7 +152,9 @@ def _own_grasps(objects, ids, by_object, grasps, assigned=frozenset()):
         grasps.update(table)
         roots.update({gid: folder for gid in table})
         by_object[oid] = sorted(table)
-        notes.append(f"object {oid}: {len(table)} grasps fitted, cached in {folder}")
+        missing = unfitted(folder)
+        why = "".join(f"; no {t} grasp ({reason.split(' (best')[0]})" for t, reason in missing.items())
+        notes.append(f"object {oid}: {len(table)} grasps fitted{why}, cached in {folder}")
     return grasps, roots, tuple(notes)
 
 

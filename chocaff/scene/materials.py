@@ -99,14 +99,25 @@ def _texture_layers(pattern: str, seed: int, size: int) -> tuple[np.ndarray, np.
     return shade, index
 
 
+#: A printed package's paper white and ink (chocaff.scene.printed), beside its own three colours.
+PRINT_WHITE = np.array([0.95, 0.94, 0.91])
+PRINT_INK = np.array([0.08, 0.08, 0.1])
+
+
 def procedural_texture(pattern: str, seed: int, colors: Sequence[Sequence[float]], size: int = TEXTURE_SIZE) -> np.ndarray:
-    """(size, size, 3) uint8 texture. Patterns: stripes, checker, dots, label (a printed band),
-    anything else: cardboard fibre noise. Colours are 0..1 RGB; the first is the base (the second defaults to
+    """(size, size, 3) uint8 texture. Patterns: stripes, checker, dots, label (a printed band), package (a
+    grocery package's whole print, `chocaff.scene.printed`, 512 pixels), anything else: cardboard fibre noise. Colours are 0..1 RGB; the first is the base (the second defaults to
     a darker, the third to a lighter base)."""
     cols = np.asarray(colors if len(colors) else [[0.62, 0.47, 0.30]], dtype=np.float64).reshape(-1, 3)
     c0 = cols[0]
     c1 = cols[1] if len(cols) > 1 else np.clip(c0 * 0.7, 0, 1)
     c2 = cols[2] if len(cols) > 2 else np.clip(c0 * 1.15, 0, 1)
+    if str(pattern or "").lower() == "package":  # a printed grocery package (chocaff.scene.printed)
+        from chocaff.scene.printed import PACKAGE_SIZE, package_layers
+
+        shade, index = package_layers(int(seed), PACKAGE_SIZE)
+        img = np.stack([c0, c1, c2, PRINT_WHITE, PRINT_INK])[index] * shade[:, :, None]
+        return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
     shade, index = _texture_layers(str(pattern or ""), int(seed), int(size))
     img = np.stack([c0, c1, c2])[index] * shade[:, :, None]
     return np.clip(np.rint(img * 255.0), 0, 255).astype(np.uint8)
@@ -130,17 +141,45 @@ def box_projected_uv(mesh: trimesh.Trimesh, tile_m: float = TEXTURE_TILE_M) -> t
     return m
 
 
+def scan_surface(mesh: trimesh.Trimesh, material: Mapping[str, Any] | None) -> Surface | None:
+    """The Surface of a scan's own texture (`chocaff.mesh.textures`: base colour, and normal and roughness maps
+    where present, on the mesh's UVs), or None when the material names no texture or the mesh carries none
+    (a missing file: `chocaff.mesh.usd_io.texture_problems` said so when the run started)."""
+    from chocaff.mesh.textures import maps_of
+
+    if not isinstance((material or {}).get("textures"), dict):
+        return None
+    maps = maps_of(mesh)
+    if "base_color" not in maps:
+        return None
+    p = material_params(material)
+    return Surface(kind=p["kind"], base_colour=(1.0, 1.0, 1.0), alpha=float(p["alpha"]),
+                   roughness=float(p["roughness"]), metallic=float(p["metallic"]), blend=bool(p["blend"]),
+                   smooth=True, texture=maps["base_color"], ior=float((material or {}).get("ior", 1.5)),
+                   tint=(1.0, 1.0, 1.0), normal_texture=maps.get("normal"), roughness_texture=maps.get("roughness"))
+
+
 def surface_of(key: str, mesh: trimesh.Trimesh, material: Mapping[str, Any] | None
                ) -> tuple[trimesh.Trimesh, Surface]:
-    """(the mesh to draw, its Surface) for a USD material dict (pure). A textured material returns an
-    unmerged copy with box-projected UVs and the procedural texture (seeded by the material, else by `key`)."""
+    """(the mesh to draw, its Surface) for a USD material dict (pure). A scan's own texture is drawn on its UVs
+    (`scan_surface`); a procedural texture returns an unmerged copy with box-projected UVs and the texture
+    (seeded by the material, else by `key`)."""
+    scan = scan_surface(mesh, material)
+    if scan is not None:
+        return mesh, scan
     p = material_params(material)
     tex = (material or {}).get("texture")
     texture = None
     if isinstance(tex, dict):
         seed = int(tex.get("seed", zlib.crc32(key.encode())))
-        texture = procedural_texture(str(tex.get("pattern", "cardboard")), seed, tex.get("colors") or [p["base"]])
-        mesh = box_projected_uv(mesh)
+        pattern = str(tex.get("pattern", "cardboard"))
+        texture = procedural_texture(pattern, seed, tex.get("colors") or [p["base"]])
+        if pattern == "package":  # one whole print per face, upright
+            from chocaff.scene.printed import face_fitted_uv
+
+            mesh = face_fitted_uv(mesh)
+        else:
+            mesh = box_projected_uv(mesh)
     smooth = texture is None and p["kind"] != "cardboard"
     base = (1.0, 1.0, 1.0) if texture is not None else vec3(p["base"])
     return mesh, Surface(kind=p["kind"], base_colour=base, alpha=float(p["alpha"]), roughness=float(p["roughness"]),
@@ -155,17 +194,33 @@ def skin_surface(tone: Sequence[float]) -> Surface:
     return Surface(kind="skin", base_colour=c, roughness=SKIN_ROUGHNESS, smooth=True, ior=1.5, tint=c)
 
 
-class SurfaceCache:
-    """Per-process cache of resolved surfaces by mesh key (the same key always means the same mesh and material)."""
+def surface_key(key: str, material: Mapping[str, Any] | None) -> str:
+    """A renderer's cache key for `key`'s mesh drawn with `material`: the mesh key, plus a digest of the material
+    where there is one (the same key then always means one mesh and one material)."""
+    if not material:
+        return key
+    import json
 
-    def __init__(self) -> None:
-        self._got: dict[str, tuple[trimesh.Trimesh, Surface]] = {}
+    return f"{key}:m{zlib.crc32(json.dumps(material, sort_keys=True, default=str).encode()):08x}"
+
+
+class SurfaceCache:
+    """Per-process cache of resolved surfaces by mesh key and material: a mesh key names the geometry (and UVs),
+    and one mesh may be drawn with several materials (`render --materials random` draws one per frame), so the
+    material's canonical JSON is part of the cache key. At most `limit` surfaces are kept (oldest dropped)."""
+
+    def __init__(self, limit: int = 256) -> None:
+        self._got: dict[tuple[str, str], tuple[trimesh.Trimesh, Surface]] = {}
+        self._limit = int(limit)
 
     def get(self, key: str, mesh: trimesh.Trimesh, material: Mapping[str, Any] | None
             ) -> tuple[trimesh.Trimesh, Surface]:
-        got = self._got.get(key)
+        full = (key, surface_key(key, material))
+        got = self._got.get(full)
         if got is None:
-            got = self._got[key] = surface_of(key, mesh, material)
+            while len(self._got) >= self._limit:
+                self._got.pop(next(iter(self._got)))
+            got = self._got[full] = surface_of(key, mesh, material)
         return got
 
 
@@ -178,4 +233,4 @@ def rgb_item(key: str, mesh: trimesh.Trimesh, camera_from_mesh: np.ndarray, mate
     if skin_tone is not None:
         return RgbItem(key, mesh, camera_from_mesh, skin_surface(skin_tone), appearance=appearance)
     drawn, surface = cache.get(key, mesh, material) if cache is not None else surface_of(key, mesh, material)
-    return RgbItem(key, drawn, camera_from_mesh, surface, appearance=appearance)
+    return RgbItem(surface_key(key, material), drawn, camera_from_mesh, surface, appearance=appearance)
