@@ -21,7 +21,6 @@ and `ATTRIBUTION.md`. `chocaff build-grasps --objects 1000-1011 --add` then fits
 from __future__ import annotations
 
 from dataclasses import dataclass
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:

@@ -27,7 +27,7 @@ MAX_SIDE = 2048
 _MTL_MAPS = {"map_kd": "base_color", "norm": "normal", "map_bump": "normal", "bump": "normal", "map_pr": "roughness"}
 
 
-def _array(image, mode: str) -> np.ndarray | None:
+def image_array(image, mode: str) -> np.ndarray | None:
     """A PIL image (or array) as uint8 RGB / grey, halved until no side exceeds MAX_SIDE; None if it is none."""
     if image is None:
         return None
@@ -49,17 +49,17 @@ def maps_of(mesh: trimesh.Trimesh) -> dict[str, np.ndarray]:
     mat = getattr(visual, "material", None)
     out: dict[str, np.ndarray] = {}
     if isinstance(mat, trimesh.visual.material.PBRMaterial):
-        base = _array(mat.baseColorTexture, "RGB")
+        base = image_array(mat.baseColorTexture, "RGB")
         if base is not None:
             out["base_color"] = base
-        normal = _array(mat.normalTexture, "RGB")
+        normal = image_array(mat.normalTexture, "RGB")
         if normal is not None:
             out["normal"] = normal
-        mr = _array(mat.metallicRoughnessTexture, "RGB")
+        mr = image_array(mat.metallicRoughnessTexture, "RGB")
         if mr is not None:
             out["roughness"] = np.ascontiguousarray(mr[:, :, 1])  # glTF: roughness in G, metallic in B
     elif isinstance(mat, trimesh.visual.material.SimpleMaterial):
-        base = _array(mat.image, "RGB")
+        base = image_array(mat.image, "RGB")
         if base is not None and not _placeholder(base):
             out["base_color"] = base
     return out

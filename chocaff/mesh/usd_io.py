@@ -229,7 +229,8 @@ def _write_maps(path: Path, meta: dict, mesh: trimesh.Trimesh) -> list[tuple[Pat
     maps = textures.maps_of(mesh)
     if not maps:
         return []
-    material = meta.get("material") if isinstance(meta.get("material"), dict) else {
+    given = meta.get("material")
+    material: dict[str, Any] = dict(given) if isinstance(given, dict) else {
         "kind": "plastic", "base_color": [1.0, 1.0, 1.0], "opacity": 1.0, "roughness": 0.5, "metallic": 0.0,
         "ior": 1.5}
     files, record = [], {}
@@ -470,7 +471,7 @@ def bound_maps(usd_mesh, path: Path) -> tuple[dict[str, np.ndarray], list[str]]:
     from pxr import UsdShade
 
     from chocaff.core.images import check_pixel_budget
-    from chocaff.mesh.textures import _array
+    from chocaff.mesh.textures import image_array
 
     material, _ = UsdShade.MaterialBindingAPI(usd_mesh.GetPrim()).ComputeBoundMaterial()
     if not material:
@@ -498,12 +499,13 @@ def bound_maps(usd_mesh, path: Path) -> tuple[dict[str, np.ndarray], list[str]]:
 
             check_pixel_budget(image)
             with Image.open(image) as im:
-                arr = _array(im, "RGB" if role != "roughness" else "L")
+                arr = image_array(im, "RGB" if role != "roughness" else "L")
         except Exception as exc:  # noqa: BLE001 - a missing file or one PIL cannot decode
             why = "is missing" if not image.is_file() else f"cannot be read ({type(exc).__name__})"
             problems.append(f"{role.replace('_', ' ')} texture {image} {why}; the mesh is drawn without it")
             continue
-        maps[role] = arr
+        if arr is not None:
+            maps[role] = arr
     return maps, problems
 
 
@@ -564,8 +566,8 @@ def read_labelled_usd(path: "str | Path") -> LabelledMesh:
 
     material = meta.get("material")
     maps = bound_maps(usd_mesh, path)[0] if isinstance(mesh.visual, trimesh.visual.TextureVisuals) else {}
-    if maps:  # a scan's own maps (a missing one is reported by `texture_problems`, and not drawn)
-        from chocaff.mesh.textures import attach
+    if maps and isinstance(mesh.visual, trimesh.visual.TextureVisuals):  # a scan's own maps (a missing one is
+        from chocaff.mesh.textures import attach  # reported by `texture_problems`, and not drawn)
 
         attach(mesh, mesh.visual.uv, maps)
     elif isinstance(material, dict) and isinstance(mesh.visual, trimesh.visual.TextureVisuals):

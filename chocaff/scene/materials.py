@@ -106,8 +106,8 @@ PRINT_INK = np.array([0.08, 0.08, 0.1])
 
 def procedural_texture(pattern: str, seed: int, colors: Sequence[Sequence[float]], size: int = TEXTURE_SIZE) -> np.ndarray:
     """(size, size, 3) uint8 texture. Patterns: stripes, checker, dots, label (a printed band), package (a
-    grocery package's whole print, `chocaff.scene.printed`, 512 pixels), anything else: cardboard fibre noise. Colours are 0..1 RGB; the first is the base (the second defaults to
-    a darker, the third to a lighter base)."""
+    grocery package's whole print, `chocaff.scene.printed`, 512 pixels), anything else: cardboard fibre noise.
+    Colours are 0..1 RGB; the first is the base (the second defaults to a darker, the third to a lighter base)."""
     cols = np.asarray(colors if len(colors) else [[0.62, 0.47, 0.30]], dtype=np.float64).reshape(-1, 3)
     c0 = cols[0]
     c1 = cols[1] if len(cols) > 1 else np.clip(c0 * 0.7, 0, 1)
