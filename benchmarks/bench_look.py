@@ -1,27 +1,29 @@
-"""Realistic light, shadows and camera (chocaff.scene.look) against the flat path, in one run.
+"""How photographic the default frames are: grain, light and shadows, by the measures of issue 21.
 
-    .venv/bin/python benchmarks/bench_look.py                   # 96 frames of the default run, both looks
-    .venv/bin/python benchmarks/bench_look.py --frames 48 --json look.json
-    .venv/bin/python benchmarks/bench_look.py --frames 24 --sheet docs/look_before_after.png
+    .venv/bin/python benchmarks/bench_look.py                                # 240 frames of the default run
+    .venv/bin/python benchmarks/bench_look.py --frames 240 --src ../before --work /tmp/look-before --json b.json
+    .venv/bin/python benchmarks/bench_look.py --sheet docs/look_before_after.jpg --before /tmp/look-before/full \
+        --after /tmp/look-after/full                                          # the sheet only, from two runs
 
-For each look -- `flat` (key + fill + ambient, no plane shadow, no camera effects: the raster path
-before issue 12) and `full` (environment light, shadows, camera effects: the default) -- the first N
-planned frames of the default `chocaff render` run are rendered into a fresh folder, one worker,
-in this process, after a 2-frame warm-up run (imports, shader compilation) that neither is charged for. Reported:
-- throughput: frames/s end to end (worker start-up and mesh loading included), full / flat ratio;
-- memory: peak RSS (psutil, every 50 ms) of each look's run;
-- compositing statistics, from the written frames and the photos:
-  * brightness / colour tracking: over the frames, the correlation between the mean luminance of
-    the object's visible pixels and the photo's mean luminance, and between their chromaticities
-    (r / (r + g + b), b / (r + g + b));
-  * shadows: share of frames with a plane shadow (> 50 px) among backgrounds whose JSON gives a
-    support plane, and among a copy of the same photos without JSON (must be 0);
-  * noise: residual (grey minus 1.5 px Gaussian blur) std inside the rendered object+arm (less a
-    2 px border) over the photo's ring 4..24 px around it: median over frames and share within a
-    factor 1.5 (CHOC's own frames: within 1.2x).
-The machine's load averages are printed before and after: compare only under similar load.
-`--sheet PNG` also writes the before/after sheet: the same frames (same poses: the sampler draws come
-first) flat above, full below, CHOC's own frame (tests/data/choc-sample) at the end of both rows.
+The first N planned frames of the default `chocaff render` run of the tree `--src` (default: this one) are rendered
+twice into fresh folders, in this process (`--workers`): `full` (the default look) and `no-shadows` (the same run
+with `--no-shadows`: every other draw is the same, each comes from its own stream). Then 24 frames (twice) over the
+same backgrounds copied without their JSON (no support plane). The measures, computed here from the written files
+(not by the code under test):
+
+- grain: per frame, the median absolute high-frequency residual (grey minus a Gaussian blur of sigma 1.5 px) inside
+  the rendered region (CHOC mask > 0: object and arms) eroded by 3 px, over the same in the ring 3-15 px outside it.
+  Median ratio over the frames and the share within a factor 1.5; split by frames with and without a cloth/table.
+- light: hand-held frames whose arm is bare skin (no sleeve, no second arm): the arm's mean linear colour divided
+  by its drawn skin tone (`extra.skin.tone_srgb`), against the bare photo's mean linear colour: correlation over
+  frames of the luminances, and of the red shares r / (r + g + b).
+- shadows (A/B): table-top frames: the mean luminance of the ring 3-15 px around the standing object, the part of it
+  at or below the object's centre row (below and around), outside every rendered pixel, with shadows over without.
+  A frame is shadowed when it is darker by 7% or more; the share over table-top frames. Over the photos without a
+  JSON, the number of frames darkened at all (by more than 1%) must be 0.
+- cost: wall seconds per frame of each run (the speed benchmark is bench_default.py).
+Load averages are printed before and after. `--sheet` writes the before/after picture beside CHOC's own frame
+(tests/data/choc-sample 000251): the first frames of each run, before above, after below.
 """
 
 from __future__ import annotations
@@ -35,146 +37,234 @@ import tempfile
 import time
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 HERE = Path(__file__).resolve().parent
-sys.path.insert(0, str(HERE))
-sys.path.insert(0, str(HERE.parent))
-
-from bench_render import RssSampler  # noqa: E402
-
-
-def _run(out: Path, look, frames: int, backgrounds: Path | None = None):
-    from chocaff.render.new import NewDataConfig, run_new_full
-
-    if out.exists():
-        shutil.rmtree(out)
-    cfg = NewDataConfig(out=out, limit=frames, workers=1, progress=False, contact_sheet=False, look=look,
-                        backgrounds=backgrounds)
-    with RssSampler() as sampler:
-        t0 = time.perf_counter()
-        run = run_new_full(cfg)
-        wall = time.perf_counter() - t0
-    return run, wall, max(sampler.peak.values()) / 2**20
+CHOC_FRAME = HERE.parent / "tests" / "data" / "choc-sample" / "mixed-reality" / "rgb" / "b_000001_001000" / "000251.png"
+LUMA = np.array([0.2126, 0.7152, 0.0722])
+RING = (3, 15)
+ERODE = 3
 
 
-def _records(out: Path) -> list[dict]:
+# --------------------------------------------------------------------------- measures (independent of chocaff)
+
+
+def srgb_to_linear(x: np.ndarray) -> np.ndarray:
+    x = np.asarray(x, np.float64)
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
+
+
+def residual(rgb: np.ndarray) -> np.ndarray:
+    g = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY).astype(np.float32)
+    return g - cv2.GaussianBlur(g, (0, 0), 1.5)
+
+
+def ring(region: np.ndarray, px: tuple[int, int] = RING) -> np.ndarray:
+    dist = cv2.distanceTransform((~region).astype(np.uint8), cv2.DIST_L2, cv2.DIST_MASK_PRECISE)
+    return (dist > px[0]) & (dist <= px[1])
+
+
+def eroded(region: np.ndarray, px: int = ERODE) -> np.ndarray:
+    return cv2.erode(region.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * px + 1,) * 2)) > 0
+
+
+def grain_ratio(rgb: np.ndarray, region: np.ndarray) -> float:
+    """Median |residual| inside the region eroded 3 px over the same in the ring 3-15 px outside (NaN if empty)."""
+    inside, around = eroded(region), ring(region)
+    if inside.sum() < 20 or around.sum() < 20:
+        return float("nan")
+    res = np.abs(residual(rgb))
+    a = float(np.median(res[around]))
+    return float(np.median(res[inside])) / a if a > 0 else float("nan")
+
+
+def shadow_ring(obj: np.ndarray, rendered: np.ndarray) -> np.ndarray:
+    """The ring 3-15 px around the object, at or below its centre row, outside every rendered pixel."""
+    r = ring(obj) & ~rendered
+    rows = np.nonzero(obj.any(axis=1))[0]
+    centre = int(round(np.mean(np.nonzero(obj)[0]))) if len(rows) else 0
+    r[:centre] = False
+    return r
+
+
+def luminance(rgb: np.ndarray, where: np.ndarray) -> float:
+    return float((rgb[where].astype(np.float64) @ LUMA).mean()) if where.any() else float("nan")
+
+
+# --------------------------------------------------------------------------- runs
+
+
+def records(out: Path) -> list[dict]:
     rows = []
     for m in sorted(out.glob("*/manifest.jsonl")):
         rows += [json.loads(line) for line in m.read_text().splitlines() if line.strip()]
     return sorted(rows, key=lambda r: r["index"])
 
 
-def statistics(out: Path, backgrounds: dict) -> dict:
-    """The compositing statistics of one output folder (see the module docstring)."""
-
-    from chocaff.core.images import read_image
-    from chocaff.scene.camera_effects import interior, residual_std, ring
-
-    obj_l, photo_l, obj_c, photo_c, ratios = [], [], [], [], []
-    shadows = {"with_plane": [0, 0]}
-    for r in _records(out):
-        rgb = read_image(out / r["files"]["rgb"], mode="rgb")
-        mask = read_image(out / r["files"]["mask"], mode="grey")
-        photo = backgrounds[r["background"]].read()
-        obj = (mask > 0) & (mask != 200)
-        rendered = mask > 0
-        if obj.sum() < 50:
-            continue
-        lum = lambda x: x.astype(np.float64) @ np.array([0.299, 0.587, 0.114])  # noqa: E731
-        obj_l.append(float(lum(rgb[obj]).mean()))
-        photo_l.append(float(lum(photo.reshape(-1, 3)).mean()))
-        s_obj = rgb[obj].astype(np.float64).sum(axis=0)
-        s_ph = photo.reshape(-1, 3).astype(np.float64).sum(axis=0)
-        obj_c.append(s_obj / s_obj.sum())
-        photo_c.append(s_ph / s_ph.sum())
-        inside, around = residual_std(rgb, interior(rendered)), residual_std(rgb, ring(rendered))
-        if np.isfinite(inside) and np.isfinite(around) and around > 0:
-            ratios.append(inside / around)
-        ps = r["extra"].get("plane_shadow")
-        shadows["with_plane"][1] += 1
-        shadows["with_plane"][0] += int(bool(ps) and ps.get("pixels", 0) > 50)
-    oc, pc = np.array(obj_c), np.array(photo_c)
-    ratios = np.array(ratios)
-    return {
-        "frames": len(obj_l),
-        "luminance_correlation": round(float(np.corrcoef(obj_l, photo_l)[0, 1]), 3),
-        "chromaticity_correlation_r": round(float(np.corrcoef(oc[:, 0], pc[:, 0])[0, 1]), 3),
-        "chromaticity_correlation_b": round(float(np.corrcoef(oc[:, 2], pc[:, 2])[0, 1]), 3),
-        "noise_ratio_median": round(float(np.median(ratios)), 3),
-        "noise_ratio_within_1.5x": round(float(np.mean((ratios > 1 / 1.5) & (ratios < 1.5))), 3),
-        "plane_shadow_frames": shadows["with_plane"],
-    }
-
-
-def write_sheet(path: Path, flat: Path, full: Path, n: int = 5, tile: tuple[int, int] = (256, 192)) -> None:
-    """Before (flat, top) / after (full, bottom) of the first `n` frames of each, CHOC's frame at the right."""
-    import cv2
-
-    from chocaff.core import atomic
-    from chocaff.core.images import encode_png, read_image
-
-    def tiles(out: Path) -> list[np.ndarray]:
-        rows = [r for r in _records(out)][:n]
-        return [cv2.resize(read_image(out / r["files"]["rgb"], mode="rgb"), tile, interpolation=cv2.INTER_AREA)
-                for r in rows]
-
-    choc = HERE.parent / "tests" / "data" / "choc-sample" / "mixed-reality" / "rgb" / "b_000001_001000" / "000251.png"
-    c = cv2.resize(read_image(choc, mode="rgb"), tile, interpolation=cv2.INTER_AREA)
-
-    def label(img: np.ndarray, text: str) -> np.ndarray:
-        img = img.copy()
-        cv2.putText(img, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 3, cv2.LINE_AA)
-        cv2.putText(img, text, (6, 18), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
-        return img
-
-    before = [label(t, "before (flat)") for t in tiles(flat)] + [label(c, "CHOC (real)")]
-    after = [label(t, "after (environment)") for t in tiles(full)] + [label(c, "CHOC (real)")]
-    atomic.write_bytes(path, encode_png(np.concatenate([np.concatenate(before, 1), np.concatenate(after, 1)], 0)))
-
-
-def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--frames", type=int, default=96)
-    ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "chocaff-bench-look")
-    ap.add_argument("--json", type=Path, default=None)
-    ap.add_argument("--sheet", type=Path, default=None, help="also write the before/after sheet PNG here")
-    args = ap.parse_args(argv)
-
-    from chocaff.core.assets import backgrounds_dir
-    from chocaff.scene.backgrounds import read_backgrounds
+def render(out: Path, frames: int, workers: int, shadows: bool = True, backgrounds: Path | None = None) -> float:
+    """Render the first `frames` planned frames of the default run; wall seconds."""
+    from chocaff.render.config import RenderConfig, RunOptions
+    from chocaff.render.new import run_new_full
     from chocaff.scene.look import Look
 
+    if out.exists():
+        shutil.rmtree(out)
+    cfg = RenderConfig(limit=frames, look=Look(shadows=shadows), backgrounds=backgrounds)
+    t0 = time.perf_counter()
+    run_new_full(cfg, RunOptions(out=out, workers=workers, progress=False, contact_sheet=False))
+    return time.perf_counter() - t0
+
+
+def read(out: Path, r: dict, kind: str) -> np.ndarray:
+    from chocaff.core.images import read_image
+
+    return read_image(out / r["files"][kind], mode="rgb" if kind == "rgb" else "grey")
+
+
+def grain_stats(out: Path) -> dict:
+    ratios, cloth = [], []
+    for r in records(out):
+        q = grain_ratio(read(out, r, "rgb"), read(out, r, "mask") > 0)
+        if np.isfinite(q):
+            ratios.append(q)
+            cloth.append("tablecloth" in r["extra"] or "table" in r["extra"])
+    q, c = np.array(ratios), np.array(cloth, bool)
+
+    def summary(x: np.ndarray) -> dict:
+        if not len(x):
+            return {"frames": 0}
+        return {"frames": int(len(x)), "median_ratio": round(float(np.median(x)), 3),
+                "within_1.5x": round(float(np.mean((x >= 1 / 1.5) & (x <= 1.5))), 3)}
+
+    return {"all": summary(q), "with_table_or_cloth": summary(q[c]), "photo_surface": summary(q[~c])}
+
+
+def light_stats(out: Path, backgrounds: dict) -> dict:
+    arm_l, photo_l, arm_r, photo_r = [], [], [], []
+    for r in records(out):
+        skin = r["extra"].get("skin")
+        if r["grasp_id"] is None or not skin or skin.get("sleeve") or r["extra"].get("second_hand"):
+            continue
+        arm = eroded(read(out, r, "mask") == 200, 2)
+        if arm.sum() < 100:
+            continue
+        rgb = read(out, r, "rgb")
+        lit = srgb_to_linear(rgb[arm] / 255.0).mean(axis=0) / np.maximum(srgb_to_linear(np.array(skin["tone_srgb"])), 1e-4)
+        photo = srgb_to_linear(backgrounds[r["background"]].read().reshape(-1, 3) / 255.0).mean(axis=0)
+        arm_l.append(float(lit @ LUMA))
+        photo_l.append(float(photo @ LUMA))
+        arm_r.append(float(lit[0] / lit.sum()))
+        photo_r.append(float(photo[0] / photo.sum()))
+    if len(arm_l) < 3:
+        return {"frames": len(arm_l)}
+    return {"frames": len(arm_l), "luminance_correlation": round(float(np.corrcoef(arm_l, photo_l)[0, 1]), 3),
+            "red_share_correlation": round(float(np.corrcoef(arm_r, photo_r)[0, 1]), 3)}
+
+
+def shadow_stats(a: Path, b: Path) -> dict:
+    """A/B of table-top frames: ring luminance with shadows over without."""
+    rows_b = {r["index"]: r for r in records(b)}
+    ratios, plane, contact = [], 0, 0
+    for r in records(a):
+        if r["grasp_id"] is not None or r["index"] not in rows_b:
+            continue
+        mask_a, mask_b = read(a, r, "mask"), read(b, rows_b[r["index"]], "mask")
+        obj = (mask_a > 0) & (mask_a != 200)
+        if obj.sum() < 50:
+            continue
+        where = shadow_ring(obj, (mask_a > 0) | (mask_b > 0))
+        la, lb = luminance(read(a, r, "rgb"), where), luminance(read(b, rows_b[r["index"]], "rgb"), where)
+        if np.isfinite(la) and np.isfinite(lb) and lb > 0:
+            ratios.append(la / lb)
+            ps = r["extra"].get("plane_shadow")
+            plane += int(bool(ps) and ps.get("pixels", 0) > 0)
+            contact += int(r["extra"].get("contact_shadow") is not None)
+    q = np.array(ratios)
+    return {"table_top_frames": int(len(q)),
+            "shadowed_7pct": round(float(np.mean(q <= 0.93)), 3) if len(q) else None,
+            "darkened_1pct": int(np.sum(q < 0.99)), "median_ratio": round(float(np.median(q)), 3) if len(q) else None,
+            "with_plane_shadow_record": plane, "with_contact_shadow_record": contact}
+
+
+def measure(src: Path, work: Path, frames: int, workers: int, bare_frames: int) -> dict:
+    from chocaff.core.assets import backgrounds_dir
+    from chocaff.scene.backgrounds import read_backgrounds
+
     bgs = {b.name: b for b in read_backgrounds(backgrounds_dir())}
-    bare = args.work / "photos-without-json"  # the same photos, no support plane: no plane shadow allowed
+    print(f"tree {src} (chocaff from {sys.modules['chocaff'].__file__}); load before: {os.getloadavg()}", flush=True)
+    out: dict = {"src": str(src), "frames": frames, "workers": workers, "load_before": os.getloadavg()}
+    for name, shadows in (("full", True), ("no-shadows", False)):
+        wall = render(work / name, frames, workers, shadows)
+        out[f"{name}_s_per_frame"] = round(wall / frames, 3)
+        print(f"{name}: {wall:.0f} s ({wall / frames:.2f} s/frame)", flush=True)
+    out["grain"] = grain_stats(work / "full")
+    out["light"] = light_stats(work / "full", bgs)
+    out["shadows"] = shadow_stats(work / "full", work / "no-shadows")
+    bare = work / "photos-without-json"
     if bare.exists():
         shutil.rmtree(bare)
     bare.mkdir(parents=True)
     for b in bgs.values():
         shutil.copy(b.file, bare / b.name)
-    print(f"load before: {os.getloadavg()}")
-    _run(args.work / "warm-up", Look(), 2)  # imports, shader compilation: paid once, by neither look
-    results = {}
-    for name, look in (("flat", Look.flat()), ("full", Look())):
-        run, wall, peak = _run(args.work / name, look, args.frames)
-        stats = statistics(args.work / name, bgs)
-        results[name] = {"wall_s": round(wall, 2), "fps": round(args.frames / wall, 3), "peak_rss_mib": round(peak, 1),
-                         **stats}
-        print(name, json.dumps(results[name]))
-    n_bare = max(8, args.frames // 6)
-    _run(args.work / "full-no-json", Look(), n_bare, backgrounds=bare)
-    bare_rows = _records(args.work / "full-no-json")
-    results["full_without_support_json"] = {
-        "frames": len(bare_rows),
-        "plane_shadow_frames": sum(1 for r in bare_rows if r["extra"].get("plane_shadow"))}
-    results["throughput_ratio_full_over_flat"] = round(results["full"]["fps"] / results["flat"]["fps"], 3)
-    print("without support JSON", json.dumps(results["full_without_support_json"]))
-    print(f"full / flat throughput: {results['throughput_ratio_full_over_flat']}")
-    print(f"load after: {os.getloadavg()}")
+    for name, shadows in (("bare-full", True), ("bare-no-shadows", False)):
+        render(work / name, bare_frames, workers, shadows, backgrounds=bare)
+    out["shadows_without_support_json"] = shadow_stats(work / "bare-full", work / "bare-no-shadows")
+    out["load_after"] = os.getloadavg()
+    return out
+
+
+# --------------------------------------------------------------------------- the sheet
+
+
+def write_sheet(path: Path, before: Path, after: Path, n: int = 4, tile: tuple[int, int] = (320, 240)) -> None:
+    """Before (top) / after (bottom) of the first frames of two runs (the same indices), CHOC's frame at the right."""
+    from PIL import Image
+
+    def label(img: np.ndarray, text: str) -> np.ndarray:
+        img = img.copy()
+        cv2.putText(img, text, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 3, cv2.LINE_AA)
+        cv2.putText(img, text, (6, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1, cv2.LINE_AA)
+        return img
+
+    def rows(out: Path) -> dict[str, dict]:
+        return {r["index"]: r for r in records(out)}
+
+    rb, ra = rows(before), rows(after)
+    common = sorted(set(rb) & set(ra))
+    # a spread of the run: hand-held and table-top frames alike
+    picks = [common[int(i)] for i in np.linspace(0, len(common) - 1, n)] if len(common) >= n else common
+    choc = cv2.resize(np.asarray(Image.open(CHOC_FRAME).convert("RGB")), tile, interpolation=cv2.INTER_AREA)
+    lines = []
+    for name, out, rr in (("before", before, rb), ("after", after, ra)):
+        tiles = [label(cv2.resize(read(out, rr[i], "rgb"), tile, interpolation=cv2.INTER_AREA), f"{name} {i}")
+                 for i in picks]
+        lines.append(np.concatenate(tiles + [label(choc, "CHOC 000251 (real)")], axis=1))
+    Image.fromarray(np.concatenate(lines, axis=0)).save(path, quality=90)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--frames", type=int, default=240)
+    ap.add_argument("--bare-frames", type=int, default=24, help="frames over the photos without JSON")
+    ap.add_argument("--workers", type=int, default=1)
+    ap.add_argument("--src", type=Path, default=HERE.parent, help="the chocaff tree to measure")
+    ap.add_argument("--work", type=Path, default=Path(tempfile.gettempdir()) / "chocaff-bench-look")
+    ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--sheet", type=Path, default=None, help="write the before/after sheet (needs --before, --after)")
+    ap.add_argument("--before", type=Path, default=None)
+    ap.add_argument("--after", type=Path, default=None)
+    args = ap.parse_args(argv)
+    if args.sheet is not None:
+        if args.before is None or args.after is None:
+            ap.error("--sheet needs --before and --after (the `full` folders of two runs)")
+        write_sheet(args.sheet, args.before, args.after)
+        return 0
+    sys.path.insert(0, str(args.src.resolve()))
+    result = measure(args.src.resolve(), args.work, args.frames, args.workers, args.bare_frames)
+    print(json.dumps(result, indent=2))
     if args.json:
-        args.json.write_text(json.dumps(results, indent=2))
-    if args.sheet:
-        write_sheet(args.sheet, args.work / "flat", args.work / "full")
+        args.json.write_text(json.dumps(result, indent=2))
     return 0
 
 

@@ -13,7 +13,7 @@ from chocaff.render import defaults as D
 CHOC_ONLY = ("indices", "link", "no_images", "qc_threshold", "convention")
 NEW_ONLY = ("seed", "frames_per_pair", "table_top_fraction", "backgrounds", "objects", "grasps", "randomise",
             "max_clip", "limit", "renderer", "samples", "denoise", "device", "cycles_threads", "tablecloth",
-            "distractors", "distractor_labels", "second_hand", "light", "shadows", "camera_effects", "sleeves")
+            "table_patterns", "distractors", "distractor_labels", "second_hand", "light", "shadows", "camera_effects", "sleeves")
 
 
 def register(app: typer.Typer) -> None:
@@ -75,8 +75,11 @@ def register(app: typer.Typer) -> None:
         cycles_threads: int = typer.Option(D.CYCLES_THREADS, "--cycles-threads", help="Cycles: threads per Blender "
                                            "process (0: cores / workers; 1 per Ray actor)."),
         tablecloth: bool = typer.Option(D.TABLECLOTH, "--tablecloth/--no-tablecloth", help="New data: lay a random "
-                                        "textured tablecloth on the support plane of backgrounds that show no table "
-                                        "(support_plane.surface \"virtual\", e.g. the bundled room views 000009.jpg-000036.jpg); recorded per frame."),
+                                        "table (wood, laminate, stone, glass, cloth, place mats; lit by the frame's "
+                                        "light) on the support plane of backgrounds that show none "
+                                        "(support_plane.surface \"virtual\", e.g. the bundled room views); recorded per frame."),
+        table_patterns: float = typer.Option(D.TABLE_PATTERNS, "--table-patterns", help="New data: share (0..1) of "
+                                             "those tables that are strong-pattern cloths (checks, stripes, dots)."),
         distractors: bool = typer.Option(D.DISTRACTORS, "--distractors/--no-distractors", help="New data: on those "
                                          "backgrounds, 0-3 everyday objects (can, book, ball, bottle, carton) stand on "
                                          "the plane, with 0-2 other containers of the run's library, 2 cm or more "
@@ -120,8 +123,8 @@ def register(app: typer.Typer) -> None:
                                executor=executor, ray_address=ray_address, strict=strict, resume=resume,
                                progress=progress, renderer=renderer,
                                cycles=dict(samples=samples, denoise=denoise, device=device, threads=cycles_threads),
-                               tablecloth=tablecloth, distractors=distractors, sleeves=sleeves,
-                               distractor_labels=distractor_labels, second_hand=second_hand)
+                               tablecloth=tablecloth, table_patterns=table_patterns, distractors=distractors,
+                               sleeves=sleeves, distractor_labels=distractor_labels, second_hand=second_hand)
             raise typer.Exit(code)
         if labels is None:
             raise ChocaffError("--labels DIR is required with --choc")
@@ -181,6 +184,7 @@ def _render_new(*, out: Path, protocol: str, seed: int, frames_per_pair: int, ta
                 gl: str, randomise: bool, max_clip: float, limit: Optional[int], camera: Optional[Path], executor: str,
                 ray_address: Optional[str], strict: bool, resume: bool, progress: bool, renderer: str = D.RENDERER,
                 cycles: Optional[dict] = None, tablecloth: bool = D.TABLECLOTH,
+                table_patterns: float = D.TABLE_PATTERNS,
                 distractors: bool = D.DISTRACTORS, light: str = D.LIGHT, shadows: bool = D.SHADOWS,
                 camera_effects: str = D.CAMERA_EFFECTS, sleeves: bool = D.SLEEVES,
                 distractor_labels: str = D.DISTRACTOR_LABELS, second_hand: bool = D.SECOND_HAND) -> int:
@@ -208,8 +212,8 @@ def _render_new(*, out: Path, protocol: str, seed: int, frames_per_pair: int, ta
                           backgrounds=backgrounds, objects=objects, grasps=grasps, protocol=protocol, gl=gl,
                           randomise=randomise, max_clip=max_clip, limit=limit,
                           intrinsics=CHOC_INTRINSICS if camera is None else read_intrinsics(camera),
-                          renderer=renderer, cycles=cycles_options, tablecloth=tablecloth, distractors=distractors,
-                          sleeves=sleeves, distractor_labels=distractor_labels, second_hand=second_hand,
+                          renderer=renderer, cycles=cycles_options, tablecloth=tablecloth,
+                          table_patterns=table_patterns, distractors=distractors, sleeves=sleeves, distractor_labels=distractor_labels, second_hand=second_hand,
                           look=Look.from_options(light, shadows, camera_effects))
     select(gl)
     if renderer != "raster":

@@ -38,7 +38,8 @@ class RenderConfig:
     protocol: str = defaults.NEW_PROTOCOL
     gl: str = defaults.GL_PLATFORM
     randomise: bool = defaults.RANDOMISE
-    tablecloth: bool = defaults.TABLECLOTH
+    tablecloth: bool = defaults.TABLECLOTH  # a table (wood, stone, cloth...) on virtual support planes
+    table_patterns: float = defaults.TABLE_PATTERNS  # share of those tables that are strong-pattern cloths
     distractors: bool = defaults.DISTRACTORS
     sleeves: bool = defaults.SLEEVES  # some frames' arms wear a sleeve (chocaff.scene.skin)
     arm_look: bool = True  # per-frame skin tone and texture (chocaff.scene.skin); False: the grasp's flat tone
@@ -64,6 +65,8 @@ class RenderConfig:
             raise ChocaffError(f"--frames-per-pair must be at least 1, got {self.frames_per_pair}")
         if not 0.0 <= self.table_top_fraction <= 1.0:
             raise ChocaffError(f"--table-top-fraction must be within 0..1, got {self.table_top_fraction}")
+        if not 0.0 <= self.table_patterns <= 1.0:
+            raise ChocaffError(f"--table-patterns must be within 0..1, got {self.table_patterns}")
         if not 0.0 <= self.max_clip < 1.0:
             raise ChocaffError(f"--max-clip must be within 0..1, got {self.max_clip}")
         if self.limit is not None and self.limit < 1:

@@ -231,7 +231,8 @@ def scene_spec(frame: FrameDescription, options: CyclesOptions, threads: int, su
         "render": {"samples": options.samples, "denoise": options.denoise, "device": options.device.upper(),
                    "threads": int(threads), "max_bounces": options.max_bounces, "seed": int(frame.cycles_seed)},
     }
-    if frame.shadows:  # the catcher: shadows on the photo's support plane (`--no-shadows`: none)
+    if frame.shadows and frame.background.plane_from_json:  # the catcher: shadows on the photo's support plane
+        # (only where the photo's JSON gives one; `--no-shadows`: none)
         spec["support_plane"] = {"normal": list(frame.support_plane.normal), "point": list(frame.support_plane.point),
                                  "size_m": 8.0}
     return spec, arrays, images
@@ -247,9 +248,11 @@ def smooth_catcher(catcher: np.ndarray, width: int) -> np.ndarray:
     return grey
 
 
-def layers_from_passes(passes: Mapping[str, np.ndarray], photo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def layers_from_passes(passes: Mapping[str, np.ndarray], photo: np.ndarray, cover: np.ndarray | None = None
+                       ) -> tuple[np.ndarray, np.ndarray]:
     """Cycles passes + the sRGB uint8 photo -> (straight-alpha sRGB uint8 layer, the photo darkened by the
-    smoothed shadow catcher in linear light) (pure). Untouched photo pixels keep their bytes."""
+    smoothed shadow catcher in linear light) (pure). Untouched photo pixels keep their bytes. `cover` (0..1): where
+    the support surface shows (a table painted on a virtual plane: its top); the catcher acts only there."""
     rgba = np.asarray(passes["rgba"], np.float32)
     alpha = np.clip(rgba[:, :, 3], 0.0, 1.0)
     straight = np.clip(rgba[:, :, :3], 0.0, None) / np.maximum(alpha, 1e-6)[:, :, None]
@@ -260,6 +263,8 @@ def layers_from_passes(passes: Mapping[str, np.ndarray], photo: np.ndarray) -> t
     shadow = smooth_catcher(passes["catcher"], photo.shape[1]) if "catcher" in passes else None
     if shadow is None:
         return layer, photo
+    if cover is not None:
+        shadow = 1.0 - (1.0 - shadow) * np.clip(cover, 0.0, 1.0)
     shaded = srgb_to_linear(photo.astype(np.float32) / 255.0) * shadow[:, :, None]
     out = np.rint(linear_to_srgb(shaded) * 255.0).astype(np.uint8)
     untouched = shadow >= 1.0
@@ -313,7 +318,7 @@ class CyclesBackend:
             image = self.render(frame)
         except RendererError as exc:  # a Blender error or a crashed worker: this frame fails, the run goes on
             raise ChocaffError(f"frame {frame.index}: {exc}") from None
-        layer, photo = layers_from_passes(image.passes, frame.photo)
+        layer, photo = layers_from_passes(image.passes, frame.photo, frame.support_cover)
         opts = self.options
         record = {"backend": "cycles", "seed": frame.cycles_seed, "samples": opts.samples, "denoise": opts.denoise,
                   "device": opts.device.upper(), "blender": self.info.get("blender"),

@@ -1,14 +1,16 @@
 """A new frame's description: every draw of one frame, each from its own stream, checked by the exact pass.
 
 Per frame (index i, streams of (run seed, i): `chocaff.scene.streams`), in this order:
-1. cloth: the tablecloth on a virtual support plane (and the image rows where table-top objects stand);
+1. cloth: the table on a virtual support plane (`chocaff.scene.tables`; and the image rows where table-top
+   objects stand);
 2. pose: the sampler poses the container, hand-held with one of its grasps or table-top, against the
    background's support plane; the exact label pass draws object + arm, and poses whose object is
    (almost) hidden, too small, or whose arm fills the view are resampled;
 3. clutter: everyday objects, other containers and a second arm on a virtual plane, clear of both;
 4. skin: the held arm's look (tone, texture, sleeve);
-5. light, camera, shadow, colour, cycles: the frame's light (an environment or the flat light), the
-   camera effects, the contact shadow's strength, the photometric randomisation, Cycles' seed.
+5. light, camera, shadow, colour, cycles: the frame's light (an environment or the flat light; the table is
+   painted under it), the camera effects, the contact shadow's strength, the photometric randomisation,
+   Cycles' seed.
 The result is a `chocaff.scene.frame.FrameDescription` and its `LabelViews` (the exact pass of exactly
 its meshes); no later stage draws a random number.
 """
@@ -34,7 +36,7 @@ if TYPE_CHECKING:
     from chocaff.render.assets import SceneAssets
     from chocaff.render.config import RenderConfig
     from chocaff.scene.backgrounds import Background
-    from chocaff.scene.distractors import TableclothDraw
+    from chocaff.scene.tables import TableDraw
     from chocaff.scene.environment import EnvironmentCache
     from chocaff.scene.sampler import FrameSpec, ObjectGeometry
     from renderers.label_renderer import LabelRenderer
@@ -79,9 +81,9 @@ class FrameDescriber:
         grasp = self.grasps.get(spec.grasp_id) if spec.grasp_id is not None else None
         if spec.grasp_id is not None and grasp is None:
             raise ChocaffError(f"frame {index}: unknown grasp id {spec.grasp_id}")
-        cloth, rows = self._tablecloth(streams, bg)
+        table, rows = self._table(streams, bg)
         plan, attempts, meshes, views = self._pose(streams, index, lm, geom, bg, grasp, rows)
-        clutter, clutter_meshes = self._clutter(streams, bg, cloth, rows, plan.annotation, lm, grasp)
+        clutter, clutter_meshes = self._clutter(streams, bg, table, rows, plan.annotation, lm, grasp)
         skin, look_arm, notes = self._skin(streams, grasp)
         if look_arm is not None:
             meshes[1] = replace(meshes[1], appearance=look_arm)
@@ -89,15 +91,15 @@ class FrameDescriber:
             meshes += clutter_meshes
             views = label_views(self.labels, meshes)
         photo = self.photo(bg.name)
-        framed = photo if cloth is None else self._paint_cloth(photo, cloth, bg)
         look = cfg.look
         light = self._light(streams, bg, photo)
+        framed, cover = (photo, None) if table is None else self._paint_table(photo, table, bg, light)
         from chocaff.scene.camera_effects import CameraEffects, draw_camera
         from chocaff.scene.composite import draw_randomisation
 
         camera = None if look.camera == CameraEffects.off() else draw_camera(streams["camera"], look.camera)
         footprint = contact = None
-        if grasp is None and look.shadows:  # standing on the support plane: a soft contact shadow under it
+        if grasp is None and look.shadows and bg.plane_from_json:  # standing on a known plane: a contact shadow
             footprint = _footprint_uv(geom, meshes[0].camera_from_mesh, cfg.intrinsics)
             contact = float(streams["shadow"].uniform(0.3, 0.55))
         randomisation = draw_randomisation(streams["colour"]) if cfg.randomise else None
@@ -107,7 +109,7 @@ class FrameDescriber:
             light_photo=photo, meshes=tuple(meshes), light=light, shadows=look.shadows,
             support_plane=support_plane(bg.camera_height_m, bg.camera_pitch_deg), footprint_uv=footprint,
             contact_shadow=contact, camera=camera, randomisation=randomisation,
-            cycles_seed=int(streams["cycles"].integers(0, 2**31 - 1)), cloth=cloth, clutter=clutter,
+            cycles_seed=int(streams["cycles"].integers(0, 2**31 - 1)), table=table, support_cover=cover, clutter=clutter,
             distractor_labels=cfg.distractor_labels, skin=skin, notes=notes)
         return frame, views
 
@@ -157,23 +159,33 @@ class FrameDescriber:
                                     skin_tone=_tone(grasp)))
         return meshes
 
-    def _tablecloth(self, streams: FrameStreams, bg: "Background"):
-        """The frame's tablecloth (backgrounds that show no table, when enabled) and the image rows where
-        table-top objects may stand: on the cloth, short of its far edge."""
+    def _table(self, streams: FrameStreams, bg: "Background"):
+        """The frame's table (backgrounds that show none, when enabled: `chocaff.scene.tables`) and the image rows
+        where table-top objects may stand: on the table, short of its far and near edges."""
         if not (self.config.tablecloth and bg.surface == "virtual"):
             return None, bg.support_rows
-        from chocaff.scene.distractors import draw_tablecloth, far_edge_row
+        from chocaff.scene.tables import draw_table, table_rows
 
-        cloth = draw_tablecloth(streams["cloth"])
-        edge = far_edge_row(cloth, self.config.intrinsics, bg.camera_height_m, bg.camera_pitch_deg)
-        top = min(max(bg.support_rows[0], edge + 0.04), 0.9)
-        return cloth, (top, 1.0)
+        table = draw_table(streams["cloth"], self.config.table_patterns)
+        top, bottom = table_rows(table, self.config.intrinsics, bg.camera_height_m, bg.camera_pitch_deg)
+        return table, (max(bg.support_rows[0], top), bottom)
 
-    def _paint_cloth(self, photo: np.ndarray, cloth: "TableclothDraw", bg: "Background") -> np.ndarray:
-        """The photo with the frame's tablecloth painted in (below everything else: exact)."""
-        from chocaff.scene.distractors import paint_tablecloth
+    def _paint_table(self, photo: np.ndarray, table: "TableDraw", bg: "Background", light):
+        """The photo with the frame's table painted in (below everything else: exact), lit by the frame's light,
+        and the coverage of its top."""
+        from chocaff.scene.frame import support_plane as plane_of
+        from chocaff.scene.tables import TableLight, paint_table
+        from renderers.types import Lighting
 
-        return paint_tablecloth(photo, cloth, self.config.intrinsics, bg.camera_height_m, bg.camera_pitch_deg)
+        if isinstance(light, Lighting):
+            table_light = TableLight.flat(photo)
+        else:
+            plane = plane_of(bg.camera_height_m, bg.camera_pitch_deg)
+            p = np.radians(bg.camera_pitch_deg)
+            table_light = TableLight.of(light, self.environments.ibl(light, photo),
+                                        self.environments.map_image(light, photo), plane.normal,
+                                        (0.0, -float(np.sin(p)), float(np.cos(p))))
+        return paint_table(photo, table, self.config.intrinsics, bg.camera_height_m, bg.camera_pitch_deg, table_light)
 
     def _clutter(self, streams: FrameStreams, bg: "Background", cloth, rows, a: "Annotation", lm: "LabelledMesh",
                  grasp: "Grasp | None") -> tuple[tuple, list[FrameMesh]]:

@@ -42,6 +42,7 @@ class RasterBackend:
         self.renderer = RgbRenderer(intrinsics, platform=platform)
         self.surfaces = SurfaceCache()
         self._support: dict[str, np.ndarray] = {}
+        self._hulls: dict[str, np.ndarray] = {}
 
     def close(self) -> None:
         self.renderer.close()
@@ -78,7 +79,8 @@ class RasterBackend:
         flat = isinstance(lighting, Lighting)
         if frame.shadows and not flat and frame.background.plane_from_json:
             photo, plane_shadow = self._plane_shadow(frame, items, lighting, photo, views)
-        if frame.contact_shadow is not None and frame.footprint_uv is not None:
+        if flat and frame.contact_shadow is not None and frame.footprint_uv is not None:
+            # the flat light has no environment to occlude: the footprint's soft shadow stands in for it
             photo = contact_shadow(photo, frame.footprint_uv, strength=frame.contact_shadow)
         if frame.has_glass and flat:  # the flat path's stand-in: a magnifier with a dark rim
             photo = glass_refraction(photo, views.instance == 1)
@@ -101,32 +103,58 @@ class RasterBackend:
         return got
 
     def _plane_shadow(self, frame: FrameDescription, items, ibl, photo: np.ndarray, views: "LabelViews"):
-        """The sun's shadow of the frame's meshes on the photo's support surface. The held object with its arm,
-        and the clutter, each cast theirs from their own light view and height (penumbra), so switching the
-        clutter off leaves the held object's shadow as it was."""
+        """The frame's meshes' shadows on the photo's support surface, as a shadow catcher darkens it: the sun's
+        shadow (a light view through the meshes, its penumbra from the sun's size) and the environment's light the
+        meshes hide from the plane round them (`chocaff.scene.shadows.plane_occlusion`: the contact shadow of a
+        standing object, the soft shade of a hand held near the table). The held object with its arm, and the
+        clutter, each cast theirs from their own light view and height, so switching the clutter off leaves the
+        held object's shadow as it was. Only where the plane shows: the support rows, and on a virtual plane the
+        table painted there (`frame.support_cover`)."""
         from chocaff.scene.composite import shadow_catcher
-        from chocaff.scene.shadows import Plane, sun_shadow_strength
+        from chocaff.scene.shadows import Plane, light_shares, plane_occlusion
 
         bg = frame.background
         plane = Plane.support(bg.camera_height_m, bg.camera_pitch_deg)
-        strength, travel = sun_shadow_strength(ibl, plane)
-        if travel is None or strength < MIN_SHADOW_STRENGTH:
-            return photo, None
+        strength, env_share, travel = light_shares(ibl, plane)
+        region = self._support_mask(frame)
+        if frame.support_cover is not None:
+            region = region & (frame.support_cover > 0)
         held = [i for i, m in zip(items, frame.meshes) if m.role in ("object", "arm")]
         clutter = [i for i, m in zip(items, frame.meshes) if m.role not in ("object", "arm")]
-        cov = np.zeros(photo.shape[:2], np.float32)
+        sun = np.zeros(photo.shape[:2], np.float32)
         blurs = []
-        for group in (held, clutter):
-            if group:
-                c, blur_px = self._coverage(group, travel, strength, plane, frame)
-                cov = 1.0 - (1.0 - cov) * (1.0 - c)
-                blurs.append(blur_px)
-        cov[views.instance > 0] = 0.0  # under the meshes themselves the layer covers the photo anyway
-        out = shadow_catcher(photo, cov, strength)
-        return out, {"strength": round(strength, 6), "blur_px": [round(b, 4) for b in blurs],
-                     "pixels": int(np.count_nonzero(cov > 0.5))}
+        if travel is not None and strength >= MIN_SHADOW_STRENGTH:
+            for group in (held, clutter):
+                if group:
+                    c, blur_px = self._coverage(group, travel, strength, plane, frame, region)
+                    sun = 1.0 - (1.0 - sun) * (1.0 - c)
+                    blurs.append(blur_px)
+        occ = plane_occlusion([self._hull_points(i) for i in items], plane, self.intrinsics, region, ibl)
+        dark = np.clip(strength * sun + env_share * occ, 0.0, 0.95)
+        if frame.support_cover is not None:
+            dark *= frame.support_cover
+        dark[views.instance > 0] = 0.0  # under the meshes themselves the layer covers the photo anyway
+        if not dark.any():
+            return photo, None
+        out = shadow_catcher(photo, dark, 1.0)
+        return out, {"strength": round(strength, 6), "environment_share": round(env_share, 6),
+                     "blur_px": [round(b, 4) for b in blurs], "pixels": int(np.count_nonzero(sun > 0.5)),
+                     "occlusion_max": round(float(occ.max()), 4),
+                     "darkened_pixels": int(np.count_nonzero(dark > 0.05))}
 
-    def _coverage(self, items, travel: np.ndarray, strength: float, plane, frame: FrameDescription):
+    def _hull_points(self, item) -> np.ndarray:
+        """The item's convex-hull vertices in the camera frame (cached per mesh key in its own frame)."""
+        got = self._hulls.get(item.key)
+        if got is None:
+            try:
+                got = np.asarray(item.mesh.convex_hull.vertices, np.float64)
+            except Exception:  # a degenerate mesh: its vertices
+                got = np.asarray(item.mesh.vertices, np.float64)
+            self._hulls[item.key] = got
+        m = np.asarray(item.camera_from_mesh, np.float64)
+        return got @ m[:3, :3].T + m[:3, 3]
+
+    def _coverage(self, items, travel: np.ndarray, strength: float, plane, frame: FrameDescription, region):
         """(H, W) shadow coverage of one group of meshes on the plane, and its penumbra in light-view pixels."""
         from chocaff.scene.shadows import light_view, light_view_lookup, shadow_window, sun_half_angle
 
@@ -134,7 +162,7 @@ class RasterBackend:
                               + np.asarray(i.camera_from_mesh)[:3, 3] for i in items])
         height = float(np.mean(pts @ np.asarray(plane.normal) + plane.offset))
         blur_m = math.tan(sun_half_angle(strength)) * max(height, 0.0)
-        window = shadow_window(pts, travel, plane, self.intrinsics, self._support_mask(frame), pad_m=3.0 * blur_m)
+        window = shadow_window(pts, travel, plane, self.intrinsics, region, pad_m=3.0 * blur_m)
         if not window.any():
             return np.zeros(window.shape, np.float32), 0.0
         view = light_view(_triangles(items), travel)

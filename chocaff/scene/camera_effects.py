@@ -7,8 +7,10 @@ a 1.5 px Gaussian blur) inside rendered regions was 0.68x the photo's in a ring 
 own frames match within 1.2x. So:
 - defocus and motion blur act on the rendered layer only (the photo already has its own), before
   compositing, on premultiplied RGBA so edges blend as a lens would blur them;
-- noise is estimated from the photo itself (`residual_std` in a ring around the object) and added to
-  the rendered pixels until their residual matches (`matching_noise_sigma`);
+- grain (noise, texture detail and what the camera's processing leaves of them) is matched per rendered part
+  to what surrounds it (`match_grain`: the median absolute residual in the ring 3-15 px round it, photo,
+  cloth and clutter alike): a part more detailed than its surroundings is softened, a cleaner one gets noise,
+  measured after the whole frame's colour randomisation and JPEG;
 - vignetting and JPEG re-encoding act on the whole frame, as the camera's would.
 Each effect is switchable (`CameraEffects`), each frame's draw is recorded (`draw_camera`), and none
 touches labels, masks, amodal masks or depth (they come from the exact label renderer).
@@ -28,7 +30,8 @@ RESIDUAL_SIGMA = 1.5
 #: Std of (identity - Gaussian(1.5)) applied to unit white noise: sqrt(1 - 2 g(0) + sum g^2).
 _NOISE_RESIDUAL_GAIN = math.sqrt(1.0 - 2.0 / (2.0 * math.pi * RESIDUAL_SIGMA ** 2)
                                  + 1.0 / (4.0 * math.pi * RESIDUAL_SIGMA ** 2))
-RING_PX = (4, 24)  # the photo ring around a rendered region: from this many pixels out to this many
+RING_PX = (3, 15)  # the ring round a rendered region: from this many pixels out to this many
+GRAIN_ERODE_PX = 3  # the rendered region less this border is what its grain is measured on
 
 
 @dataclass(frozen=True)
@@ -158,14 +161,14 @@ def _window(region: np.ndarray, pad: int) -> tuple[slice, slice]:
 _BLUR_REACH = int(math.ceil(4 * RESIDUAL_SIGMA)) + 1  # the 1.5 px kernel's half-width (OpenCV's size rule)
 
 
-def residual_std(rgb: np.ndarray, region: np.ndarray) -> float:
-    """Std of the residual of the grey image over a boolean region (NaN if empty). Computed on the region's
-    box padded by the blur's reach, which gives the same values as on the whole image inside the region."""
+def median_residual(rgb: np.ndarray, region: np.ndarray) -> float:
+    """Median absolute residual of the grey image over a boolean region (NaN if empty): the grain measure. Computed
+    on the region's box padded by the blur's reach, which gives the same values as on the whole image inside it."""
     if not region.any():
         return float("nan")
     ys, xs = _window(region, _BLUR_REACH)
     grey = cv2.cvtColor(np.ascontiguousarray(rgb[ys, xs]), cv2.COLOR_RGB2GRAY)
-    return float(residual(grey)[region[ys, xs]].std())
+    return float(np.median(np.abs(residual(grey)[region[ys, xs]])))
 
 
 def ring(region: np.ndarray, ring_px: tuple[int, int] = RING_PX) -> np.ndarray:
@@ -188,17 +191,6 @@ def interior(region: np.ndarray, px: int = 2) -> np.ndarray:
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * px + 1,) * 2)
     out[ys, xs] = cv2.erode(region[ys, xs].astype(np.uint8), kernel) > 0
     return out
-
-
-def matching_noise_sigma(composite: np.ndarray, region: np.ndarray) -> float:
-    """Grey-level sigma of white noise that, added inside `region`, brings its residual to the photo's in the
-    ring around it (0 when the rendered pixels already have as much)."""
-    inside = interior(region)
-    target = residual_std(composite, ring(region))
-    have = residual_std(composite, inside)
-    if not (np.isfinite(target) and np.isfinite(have)) or target <= have:
-        return 0.0
-    return float(math.sqrt(target * target - have * have) / _NOISE_RESIDUAL_GAIN)
 
 
 def add_noise(rgb: np.ndarray, weight: np.ndarray, sigma: float, seed: int) -> np.ndarray:
@@ -239,37 +231,121 @@ def jpeg_roundtrip(rgb: np.ndarray, quality: int) -> np.ndarray:
     return np.ascontiguousarray(cv2.imdecode(buf, cv2.IMREAD_COLOR)[:, :, ::-1])
 
 
-#: Rendered pixels whose residual exceeds the photo's by more than this are softened (`match_sharpness`).
-SHARPNESS_TOLERANCE = 1.2
-SOFTEN_SIGMAS_PX = (0.5, 0.75, 1.0, 1.5)
+#: Grain matching (`match_grain`): the rendered part's grain is brought within this factor of its surroundings'.
+GRAIN_TOLERANCE = 1.2
+SOFTEN_SIGMAS_PX = (0.35, 0.5, 0.7, 0.9, 1.2, 1.6, 2.2)
+MIN_RING_PIXELS = 40
 
 
-def match_sharpness(rgba: np.ndarray, photo: np.ndarray) -> tuple[np.ndarray, float]:
-    """The rendered layer softened (Gaussian, the smallest of SOFTEN_SIGMAS_PX that suffices) where it is
-    sharper than the photo: its residual over the photo's ring residual above SHARPNESS_TOLERANCE (a soft or
-    out-of-focus photo next to a crisp render). Returns the layer and the sigma used (0: left as it was)."""
-    region = rgba[:, :, 3] > 127
-    target = residual_std(photo, ring(region))
-    inside = interior(region)
-    if not (np.isfinite(target) and inside.any()):
-        return rgba, 0.0
-    def have(layer: np.ndarray) -> float:
-        return residual_std(layer[:, :, :3], inside)
-    if have(rgba) <= SHARPNESS_TOLERANCE * target:
-        return rgba, 0.0
-    out = rgba
-    for sigma in SOFTEN_SIGMAS_PX:
-        out = blur_layer(rgba, sigma, 0.0, 0.0)
-        if have(out) <= SHARPNESS_TOLERANCE * target:
-            break
-    return out, sigma
+@dataclass(frozen=True)
+class GrainPart:
+    """One rendered part: a mesh's pixels (an instance id) inside one connected piece of the rendered layer, the
+    piece's surroundings (the ring round it, outside everything rendered) and the grain it is matched to."""
+
+    part: np.ndarray  # (H, W) bool
+    inside: np.ndarray  # the part less its 3-pixel border (what is measured)
+    around: np.ndarray  # the ring 3-15 px round its piece, outside every rendered pixel
 
 
-def match_noise(rgb: np.ndarray, coverage: np.ndarray, seed: int) -> tuple[np.ndarray, dict]:
-    """Noise matched to the photo inside the rendered coverage (0..1 alpha); returns the frame and the
-    measured sigma (recorded beside the draw)."""
-    sigma = matching_noise_sigma(rgb, coverage > 0.5)
-    return add_noise(rgb, coverage.astype(np.float32), sigma, int(seed)), {"noise_sigma": round(sigma, 6)}
+def grain_parts(instance: np.ndarray) -> list[GrainPart]:
+    """The frame's rendered parts (exact instances): each instance id within each connected piece of the rendered
+    region, with the ring round its piece. Why per piece: an object standing on a cloth and an arm over the room
+    behind must each match what is round them, wherever they stand."""
+    rendered = instance > 0
+    count, pieces = cv2.connectedComponents(rendered.astype(np.uint8), connectivity=8)
+    out = []
+    for c in range(1, count):
+        piece = pieces == c
+        around = ring(piece, RING_PX) & ~rendered
+        if np.count_nonzero(around) < MIN_RING_PIXELS:
+            around = ring(piece, (RING_PX[0], 3 * RING_PX[1])) & ~rendered
+        for inst in np.unique(instance[piece]):
+            part = piece & (instance == inst)
+            inside = interior(part, GRAIN_ERODE_PX)
+            if inside.any() and around.any():
+                out.append(GrainPart(part, inside, around))
+    return out
+
+
+def _soften(rgba: np.ndarray, part: np.ndarray, sigma: float) -> np.ndarray:
+    """The layer with one part's pixels (and a 2-pixel rim) taken from the layer blurred by `sigma`."""
+    blurred = blur_layer(rgba, sigma, 0.0, 0.0)
+    grow = cv2.dilate(part.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))) > 0
+    out = rgba.copy()
+    out[grow, :3] = blurred[grow, :3]
+    return out
+
+
+def _noise_for(rgb: np.ndarray, p: GrainPart, field: np.ndarray, weight: np.ndarray, target: float) -> float:
+    """The noise sigma (grey levels) that brings the part's median residual to `target` (bisection; 0 when it has
+    that much already)."""
+    if median_residual(rgb, p.inside) >= target:
+        return 0.0
+    ys, xs = _window(p.part, _BLUR_REACH + 1)
+    box, f, wt, inside = rgb[ys, xs].astype(np.float32), field[ys, xs], (weight * p.part)[ys, xs], p.inside[ys, xs]
+
+    def have(sigma: float) -> float:
+        noisy = np.clip(np.rint(box + (sigma * f * wt)[..., None]), 0, 255).astype(np.uint8)
+        return median_residual(noisy, inside)
+
+    lo, hi = 0.0, max(4.0 * target / (0.6745 * _NOISE_RESIDUAL_GAIN), 1.0)
+    for _ in range(10):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if have(mid) < target else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def match_grain(rgba: np.ndarray, photo: np.ndarray, instance: np.ndarray, seed: int, finish=None,
+                ) -> tuple[np.ndarray, dict]:
+    """The frame composited with its rendered parts' grain (noise, texture detail and the camera's own processing
+    together) matched to what surrounds each part: the median absolute residual (grey minus a 1.5 px Gaussian
+    blur) of the part less a 3 px border against the ring 3-15 px round its piece (`grain_parts`), measured on the
+    photo as the layer goes over it (cloth, clutter and shadows in). A part with more detail than its surroundings
+    is softened (the smallest Gaussian of SOFTEN_SIGMAS_PX that brings it within GRAIN_TOLERANCE), one with less
+    gets luminance noise until it matches. `finish(rgb)` is what happens to the whole frame afterwards (colour
+    randomisation, vignetting, JPEG): the result is measured after it, and where a part ended more than
+    GRAIN_TOLERANCE off, its target is corrected by that factor and the matching redone once. Returns the
+    finished frame (or the composite, without `finish`) and the record (per part: sigma softened, noise added,
+    final ratio)."""
+    from chocaff.scene.composite import alpha_composite
+
+    finish = finish or (lambda x: x)
+    parts = grain_parts(instance)
+    weight = rgba[:, :, 3].astype(np.float32) / 255.0
+    field = np.random.default_rng(int(seed)).normal(0.0, 1.0, instance.shape).astype(np.float32)
+    targets = [median_residual(photo, p.around) for p in parts]
+
+    def attempt(goals):
+        layer, soften = rgba, []
+        for p, goal in zip(parts, goals):
+            sigma = 0.0
+            if median_residual(layer[:, :, :3], p.inside) > GRAIN_TOLERANCE * goal:
+                for sigma in SOFTEN_SIGMAS_PX:
+                    trial = _soften(layer, p.part, sigma)
+                    if median_residual(trial[:, :, :3], p.inside) <= GRAIN_TOLERANCE * goal:
+                        break
+                layer = trial
+            soften.append(sigma)
+        rgb = alpha_composite(layer, photo)
+        noise = np.zeros(instance.shape, np.float32)
+        sigmas = []
+        for p, goal in zip(parts, goals):
+            sigma = _noise_for(rgb, p, field, weight, goal)
+            sigmas.append(sigma)
+            noise += sigma * p.part
+        if any(sigmas):
+            rgb = np.clip(np.rint(rgb.astype(np.float32) + (field * noise * weight)[..., None]), 0, 255).astype(np.uint8)
+        out = finish(rgb)
+        ratios = [median_residual(out, p.inside) / max(median_residual(out, p.around), 1e-6) for p in parts]
+        return out, soften, sigmas, ratios
+
+    out, soften, sigmas, ratios = attempt(targets)
+    if any(abs(math.log(max(r, 1e-6))) > math.log(GRAIN_TOLERANCE) for r in ratios):
+        goals = [t / float(np.clip(r, 0.5, 2.0)) for t, r in zip(targets, ratios)]
+        out, soften, sigmas, ratios = attempt(goals)
+    record = {"grain": [{"soften_sigma_px": s, "noise_sigma": round(n, 4), "ratio": round(r, 4)}
+                        for s, n, r in zip(soften, sigmas, ratios)]}
+    return out, record
 
 
 def camera_output(rgb: np.ndarray, params: dict) -> np.ndarray:

@@ -32,7 +32,7 @@ if TYPE_CHECKING:
     from chocaff.core.classes import Category
     from chocaff.mesh.labelled import LabelledMesh
     from chocaff.scene.backgrounds import Background
-    from chocaff.scene.distractors import TableclothDraw
+    from chocaff.scene.tables import TableDraw
     from chocaff.scene.environment import FrameLighting
     from chocaff.scene.sampler import FrameSpec, PosePlan
     from chocaff.scene.skin import ArmLook, SkinDraw
@@ -105,7 +105,7 @@ class FrameDescription:
     category: "Category"
     grasp: "Grasp | None"
     background: "Background"
-    photo: np.ndarray  # (H, W, 3) uint8 sRGB: the photo the layer goes over (the tablecloth painted in)
+    photo: np.ndarray  # (H, W, 3) uint8 sRGB: the photo the layer goes over (the table painted in)
     light_photo: np.ndarray  # the bare photo: what lights a photo-lit frame (one light per photo name)
     meshes: tuple[FrameMesh, ...]
     light: "FrameLighting | Lighting"  # environment light, or the flat key/fill/ambient
@@ -116,7 +116,9 @@ class FrameDescription:
     camera: dict | None  # the camera effects' draw (chocaff.scene.camera_effects.draw_camera), None when off
     randomisation: dict | None  # the photometric randomisation's draw, None when off
     cycles_seed: int  # Cycles' sampling seed (unused by the raster backend)
-    cloth: "TableclothDraw | None" = None
+    table: "TableDraw | None" = None  # the table laid on a virtual support plane (chocaff.scene.tables)
+    #: (H, W) float32 0..1: where that table's top shows (shadows fall only there); None: the photo's own surface
+    support_cover: np.ndarray | None = None
     clutter: tuple = ()  # the clutter draws (chocaff.scene.distractors), in the order of their meshes
     distractor_labels: str = "background"  # how other containers are labelled in `label` (or "affordance")
     skin: "SkinDraw | None" = None
@@ -135,13 +137,13 @@ class FrameDescription:
         return self.light.to_json()
 
     def record(self) -> dict:
-        """The frame's draws for the manifest row (`extra`): light, camera, colour, shadow, cloth, clutter, skin."""
+        """The frame's draws for the manifest row (`extra`): light, camera, colour, shadow, table, clutter, skin."""
         from chocaff.scene.distractors import clutter_json
 
         out: dict[str, Any] = {"lighting": self.light_json(), "camera": self.camera,
                                "randomisation": self.randomisation, "contact_shadow": self.contact_shadow}
-        if self.cloth is not None:
-            out["tablecloth"] = self.cloth.to_json()
+        if self.table is not None:
+            out["table"] = self.table.to_json()
         out.update(clutter_json(self.clutter, self.distractor_labels))
         if self.skin is not None:
             out["skin"] = self.skin.to_json()

@@ -4,9 +4,9 @@ Why one module: the order matters and is easy to get wrong. An RGB backend (`cho
 `chocaff.render.cycles`) hands over `Layers`: the object, arm and clutter drawn under the frame's light
 (straight-alpha sRGB), and the photo with what the scene does to it (its shadows on the support
 surface, the photo bent by glass). Then, the same for every backend: the camera blurs the rendered layer
-(defocus, motion) before it is composited, softens it to the photo's sharpness, matches its noise to the
-photo's, and vignettes and JPEG-encodes the whole frame (`chocaff.scene.camera_effects`); the
-photometric randomisation acts on the composite. Every draw comes from the frame's description
+(defocus, motion) before it is composited; each rendered part's grain is matched to what surrounds it
+(softened where it is more detailed, noise where it is cleaner: `chocaff.scene.camera_effects.match_grain`),
+measured after what happens to the whole frame -- the photometric randomisation, then vignetting and JPEG. Every draw comes from the frame's description
 (`chocaff.scene.frame`); labels never pass through here. `Look(light="flat", shadows=False,
 camera=CameraEffects.off())` is the path before environments (the benchmarks' baseline).
 """
@@ -87,17 +87,14 @@ def compose(frame, layers: Layers, depth_m: np.ndarray, instance: np.ndarray) ->
         sigma = fx.defocus_sigma(distance, cam["focus_ratio"], cam["aperture_mm"], float(frame.intrinsics.fx))
         rgba = fx.blur_layer(rgba, sigma, cam["motion_length_px"], cam["motion_angle_deg"])
         cam["defocus_sigma_px"] = round(sigma, 6)
-        if cam["noise"]:  # the photo's sharpness first (a render crisper than the photo is softened), then noise
-            rgba, soften = fx.match_sharpness(rgba, photo)
-            cam["soften_sigma_px"] = soften
-    rgb = alpha_composite(rgba, photo)
-    if cam is not None and cam["noise"]:
-        rgb, measured = fx.match_noise(rgb, rgba[:, :, 3].astype(np.float32) / 255.0, cam["noise_seed"])
+
+    def finish(rgb: np.ndarray) -> np.ndarray:  # what happens to the whole frame: colour, then the camera's output
+        if frame.randomisation is not None:
+            rgb = apply_randomisation(rgb, frame.randomisation)
+        return fx.camera_output(rgb, cam) if cam is not None else rgb
+
+    if cam is not None and cam["noise"]:  # the grain of each rendered part matched to its surroundings, finished
+        rgb, measured = fx.match_grain(rgba, photo, instance, cam["noise_seed"], finish)
         cam.update(measured)
-    if frame.randomisation is not None:
-        rgb = apply_randomisation(rgb, frame.randomisation)
-    if cam is not None:
-        rgb = fx.camera_output(rgb, cam)
-    return rgb, {"camera": cam}
-
-
+        return rgb, {"camera": cam}
+    return finish(alpha_composite(rgba, photo)), {"camera": cam}

@@ -138,24 +138,35 @@ def sun_shadow_strength(ibl, plane: Plane) -> tuple[float, np.ndarray | None]:
     """How dark the umbra of the strongest shadow-casting light is on the plane, and its travel direction:
     the share of the plane's irradiance (luminance) that light gives, E_light / (E_light + E_rest), with
     E_rest the environment's SH irradiance at the plane's normal plus the other lights (`renderers.ibl.Ibl`)."""
+    strength, _, travel = light_shares(ibl, plane)
+    return strength, travel
+
+
+def light_shares(ibl, plane: Plane) -> tuple[float, float, np.ndarray | None]:
+    """The plane's irradiance (luminance) split by where it comes from: the strongest shadow-casting light's share
+    and travel direction (None: no such light), and the environment's own share (its SH, the sun taken out);
+    the other lights give the rest."""
     from renderers.ibl import irradiance
 
     luma = np.array([0.2126, 0.7152, 0.0722])
     n = np.asarray(plane.normal)
     gain = np.asarray(ibl.gain)
-    rest = float((irradiance(ibl.sh, np.asarray(ibl.camera_from_env).T @ n) * gain) @ luma)
-    best, best_e = None, 0.0
+    env = max(float((irradiance(ibl.sh, np.asarray(ibl.camera_from_env).T @ n) * gain) @ luma), 0.0)
+    others, best, best_e = 0.0, None, 0.0
     for light in ibl.lights:
         e = float(np.asarray(light.colour) @ luma) * max(float(-np.dot(n, light.direction)), 0.0)
         if light.shadows and e > best_e:
             if best is not None:
-                rest += best_e
+                others += best_e
             best, best_e = light, e
         else:
-            rest += e
+            others += e
+    total = env + others + best_e
+    if total <= 0:
+        return 0.0, 0.0, None
     if best is None or best_e <= 0:
-        return 0.0, None
-    return best_e / (best_e + max(rest, 0.0)), np.asarray(best.direction, np.float64)
+        return 0.0, env / total, None
+    return best_e / total, env / total, np.asarray(best.direction, np.float64)
 
 
 #: Angular half-size (radians) of the shadow-casting light: a sun carrying all the plane's light is sharp
@@ -193,6 +204,19 @@ def light_view(triangles: np.ndarray, travel: np.ndarray, size: tuple[int, int] 
     one call per triangle gives their union), with sub-pixel precision; open meshes (a forearm cut at the
     elbow) need no special case."""
     w, h = size
+    to_px, ndc_from_camera, texel_m = _light_frame(np.asarray(triangles, np.float64).reshape(-1, 3), travel, size,
+                                                   margin)
+    pts = to_px(np.asarray(triangles, np.float64).reshape(-1, 3)).reshape(-1, 3, 2)
+    mask = np.zeros((h, w), np.uint8)
+    for p in pts:
+        cv2.fillConvexPoly(mask, p, 1, lineType=cv2.LINE_8, shift=SUBPIXEL_BITS)
+    return LightView(mask, ndc_from_camera, texel_m)
+
+
+def _light_frame(points: np.ndarray, travel: np.ndarray, size: tuple[int, int], margin: float):
+    """The orthographic view along `travel` framing `points` (camera frame): (camera points -> fixed-point pixel
+    positions, its 4x4 NDC-from-camera matrix, texel size in metres)."""
+    w, h = size
     z = -np.asarray(travel, np.float64)
     z /= np.linalg.norm(z)
     up = np.array([0.0, 1.0, 0.0]) if abs(z[1]) < 0.95 else np.array([1.0, 0.0, 0.0])
@@ -200,7 +224,7 @@ def light_view(triangles: np.ndarray, travel: np.ndarray, size: tuple[int, int] 
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
     rot = np.stack([x, y, z], axis=0)  # light from camera (rows: the light's axes)
-    local = np.asarray(triangles, np.float64).reshape(-1, 3) @ rot.T
+    local = points @ rot.T
     lo, hi = local.min(axis=0), local.max(axis=0)
     centre = (lo + hi) / 2.0
     half = float(max((hi - lo)[:2].max() / 2.0 * margin, 1e-3))
@@ -208,11 +232,91 @@ def light_view(triangles: np.ndarray, travel: np.ndarray, size: tuple[int, int] 
     ndc_from_camera = np.eye(4)
     ndc_from_camera[:2, :3] = rot[:2] / half
     ndc_from_camera[:2, 3] = -centre[:2] / half
-    tri = local.reshape(-1, 3, 3)
-    col = ((tri[:, :, 0] - centre[0]) / half + 1.0) * 0.5 * w - 0.5
-    row = (1.0 - (tri[:, :, 1] - centre[1]) / half) * 0.5 * h - 0.5
-    pts = np.round(np.stack([col, row], axis=-1) * (1 << SUBPIXEL_BITS)).astype(np.int32)
+
+    def to_px(p: np.ndarray) -> np.ndarray:
+        q = p @ rot.T
+        col = ((q[:, 0] - centre[0]) / half + 1.0) * 0.5 * w - 0.5
+        row = (1.0 - (q[:, 1] - centre[1]) / half) * 0.5 * h - 0.5
+        return np.round(np.stack([col, row], axis=-1) * (1 << SUBPIXEL_BITS)).astype(np.int32)
+
+    return to_px, ndc_from_camera, 2.0 * half / w
+
+
+def hull_view(point_sets, travel: np.ndarray, size: tuple[int, int] = (128, 128), margin: float = 1.1) -> LightView:
+    """Like `light_view`, for soft shadows: each occluder is its convex silhouette along `travel` (the convex hull
+    of its projected points), one polygon per occluder instead of one per triangle."""
+    sets = [np.asarray(p, np.float64).reshape(-1, 3) for p in point_sets if len(p)]
+    w, h = size
+    to_px, ndc_from_camera, texel_m = _light_frame(np.concatenate(sets), travel, size, margin)
     mask = np.zeros((h, w), np.uint8)
-    for p in pts:
-        cv2.fillConvexPoly(mask, p, 1, lineType=cv2.LINE_8, shift=SUBPIXEL_BITS)
-    return LightView(mask, ndc_from_camera, 2.0 * half / w)
+    for p in sets:
+        cv2.fillConvexPoly(mask, cv2.convexHull(to_px(p)), 1, lineType=cv2.LINE_8, shift=SUBPIXEL_BITS)
+    return LightView(mask, ndc_from_camera, texel_m)
+
+
+# --------------------------------------------------------------------------- occlusion of the environment
+
+#: Directions the environment's light is sampled from for the occlusion under standing objects (contact shadow).
+OCCLUSION_DIRECTIONS = 24
+#: Lowest elevation (degrees above the plane) of those directions: light at grazing angles carries little.
+OCCLUSION_MIN_ELEVATION_DEG = 8.0
+
+
+def hemisphere_directions(normal, n: int = OCCLUSION_DIRECTIONS) -> np.ndarray:
+    """(n, 3) unit directions over the hemisphere about `normal`, cosine-distributed (a Fibonacci spiral on the
+    unit disc lifted onto the hemisphere), deterministic (pure)."""
+    nz = np.asarray(normal, np.float64)
+    nz = nz / np.linalg.norm(nz)
+    a = np.array([1.0, 0.0, 0.0]) if abs(nz[0]) < 0.9 else np.array([0.0, 0.0, 1.0])
+    ex = np.cross(nz, a)
+    ex /= np.linalg.norm(ex)
+    ey = np.cross(nz, ex)
+    i = np.arange(n) + 0.5
+    lo = math.sin(math.radians(OCCLUSION_MIN_ELEVATION_DEG))
+    r = np.sqrt(i / n) * math.sqrt(1.0 - lo * lo)  # disc radius: cosine-weighted, cut at the lowest elevation
+    phi = i * math.pi * (3.0 - math.sqrt(5.0))
+    up = np.sqrt(1.0 - r * r)
+    return (r * np.cos(phi))[:, None] * ex + (r * np.sin(phi))[:, None] * ey + up[:, None] * nz
+
+
+def environment_weights(ibl, directions: np.ndarray) -> np.ndarray:
+    """Radiance (luminance) of the frame's environment, less its sun (`renderers.ibl.Ibl.sh`), towards each
+    direction (camera frame), clipped at 0: the weight of each sample of the cosine-distributed directions."""
+    from renderers.ibl import sh_basis
+
+    luma = np.array([0.2126, 0.7152, 0.0722])
+    d_env = np.asarray(directions, np.float64) @ np.asarray(ibl.camera_from_env, np.float64)  # rows: R^T d
+    rad = sh_basis(d_env) @ np.asarray(ibl.sh, np.float64) * np.asarray(ibl.gain)
+    return np.clip(rad @ luma, 0.0, None)
+
+
+def plane_occlusion(point_sets, plane: Plane, intrinsics, region: np.ndarray, ibl,
+                    n: int = OCCLUSION_DIRECTIONS) -> np.ndarray:
+    """(H, W) float32: the share of the environment's light (its sun aside) that the occluders hide from each plane
+    pixel in `region` -- the soft contact shadow round a standing object, the ambient occlusion a path tracer finds.
+    Every direction of a cosine-distributed set, weighted by the environment's radiance there, casts the
+    occluders' convex silhouettes (`hull_view`) filtered as wide as the spacing of the directions."""
+    sets = [np.asarray(p, np.float64).reshape(-1, 3) for p in point_sets if len(p)]
+    out = np.zeros(region.shape, np.float32)
+    if not sets or not region.any():
+        return out
+    dirs = hemisphere_directions(plane.normal, n)
+    weights = environment_weights(ibl, dirs)
+    total = float(weights.sum())
+    if total <= 0:
+        return out
+    pts = np.concatenate(sets)
+    normal = np.asarray(plane.normal)
+    height = float(np.clip(pts @ normal + plane.offset, 0.0, None).mean())
+    spread = math.sqrt(2.0 * math.pi / n) / 2.0  # half the angular spacing of the directions
+    for d, wt in zip(dirs, weights):
+        if wt <= total * 1e-3:
+            continue
+        window = shadow_window(pts, -d, plane, intrinsics, region, pad_m=3.0 * height * math.tan(spread))
+        if not window.any():
+            continue
+        view = hull_view(sets, -d)
+        blur_px = max(1.0, height * math.tan(spread) / view.texel_m)
+        out += (wt / total) * light_view_lookup(view.mask, view.ndc_from_camera, plane, intrinsics, window,
+                                                blur_px=blur_px)
+    return np.clip(out, 0.0, 1.0)
