@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,27 +14,36 @@ from chocaff.scene.backgrounds import (DEFAULT_CAMERA_HEIGHT_M, DEFAULT_CAMERA_P
                                  read_backgrounds)
 from chocaff.core.errors import ChocaffError
 
+PHOTOS = Path(__file__).parent / "data" / "backgrounds"
 
-def test_bundled_photos_are_free_640x480_with_plane_json():
+
+def test_bundled_backgrounds_are_table_scenes_free_640x480_with_plane_json():
     every = bundled_backgrounds()
-    assert len(every) == 37  # 9 photos, then the 28 room views (tests/test_scene_scale.py)
-    assert [b.name for b in every] == [f"{i:06d}.{'png' if i < 9 else 'jpg'}" for i in range(37)]
-    bgs = every[:9]
+    assert len(every) == 39  # 28 room views, then 11 views looking down at the table (tests/test_scene_scale.py)
+    assert [b.name for b in every] == [f"{i:06d}.jpg" for i in range(9, 48)]
+    attribution = (backgrounds_dir() / "ATTRIBUTION.md").read_text()
     for b in every:
         assert b.size == (640, 480), b.name
-        assert b.licence in ("CC0-1.0", "public domain"), b.name
-    for b in bgs:
-        assert b.source and "skimage" in b.source
-        assert b.plane_from_json
-        assert 0.2 <= b.camera_height_m <= 1.0 and 0 <= b.camera_pitch_deg <= 60
-        assert 0.0 <= b.support_rows[0] < b.support_rows[1] <= 1.0
-        img = b.read()
-        assert img.shape == (480, 640, 3) and img.dtype == np.uint8
-        assert img.std() > 10  # a real photo, not a flat fill
-    attribution = (backgrounds_dir() / "ATTRIBUTION.md").read_text()
-    assert all(b.name in attribution for b in every)
-    # photos that show no table get a tablecloth on their plane; the rest show their own surface
-    assert {b.name for b in bgs if b.surface == "virtual"} == {"000001.png", "000002.png", "000003.png"}
+        assert b.licence == "CC0-1.0" and b.author and "Poly Haven" in b.source, b.name
+        assert b.name in attribution
+        # scenes where containers are handled: every frame lays a table on the plane, at table-to-chest height
+        assert b.plane_from_json and b.surface == "virtual" and 0.35 <= b.camera_height_m <= 0.6, b.name
+    # the table views look down at the table as CHOC's camera does
+    assert all(b.camera_pitch_deg >= 28 for b in every[28:]) and all(b.camera_pitch_deg <= 25 for b in every[:28])
+
+
+def test_the_scikit_image_test_photos_are_test_data_only():
+    photos = read_backgrounds(PHOTOS)
+    assert {b.name for b in photos} >= {f"{i:06d}.png" for i in range(9)}
+    assert not any(b.source and "skimage" in b.source for b in bundled_backgrounds())
+    for b in photos:
+        if b.name.endswith(".png"):
+            assert b.source and "skimage" in b.source and b.plane_from_json
+            img = b.read()
+            assert img.shape == (480, 640, 3) and img.std() > 10  # a real photo, not a flat fill
+    # photos that show no table get a table on their plane; the rest show their own surface
+    assert {b.name for b in photos if b.surface == "virtual" and b.name.endswith(".png")} == {
+        "000001.png", "000002.png", "000003.png"}
 
 
 def test_fit_crops_to_aspect_instead_of_stretching():

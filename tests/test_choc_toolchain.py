@@ -27,6 +27,8 @@ from chocaff.render.config import RenderConfig, RunOptions
 from chocaff.render.frame_files import nocs_u8
 from chocaff.render.new import run_new_full
 
+PHOTOS = Path(__file__).parent / "data" / "backgrounds"  # test photos with their own tables (not the default set)
+
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE = REPO / "tests" / "data" / "choc-sample"
 #: box (training), mug with an off-centre handle (validation), the clear cup of CHOC's size (training)
@@ -37,7 +39,7 @@ OBJECT_IDS = (0, 1, 29)
 def root(tmp_path_factory):
     out = tmp_path_factory.mktemp("toolchain") / "out"
     cfg = RenderConfig(seed=3, frames_per_pair=2, table_top_fraction=0.5, object_ids=OBJECT_IDS,
-                       background_names=("000000.png",), randomise=False)
+                       backgrounds=PHOTOS, background_names=("000000.png",), randomise=False)
     run = run_new_full(cfg, RunOptions(out=out, workers=1, progress=False, contact_sheet=False))
     assert not run.result.failures
     return out, run

@@ -31,6 +31,8 @@ from chocaff.scene.materials import skin_surface, surface_of
 from renderers.cycles.client import CyclesWorker, find_blender_python
 from renderers.errors import RendererError
 
+PHOTOS = Path(__file__).parent / "data" / "backgrounds"  # test photos with their own tables (not the default set)
+
 BLENDER = find_blender_python()
 needs_blender = pytest.mark.skipif(
     BLENDER is None and os.environ.get("CI") != "true",
@@ -47,7 +49,7 @@ FRAMES = 4
 
 
 def _config(renderer: str, **kw) -> RenderConfig:
-    return RenderConfig(intrinsics=SMALL, object_ids=(BOX, GLASS), background_names=BACKGROUNDS, frames_per_pair=1,
+    return RenderConfig(intrinsics=SMALL, object_ids=(BOX, GLASS), backgrounds=PHOTOS, background_names=BACKGROUNDS, frames_per_pair=1,
                         table_top_fraction=0.25, renderer=renderer, cycles=CyclesOptions(samples=4, denoise=False),
                         **kw)
 
@@ -377,7 +379,7 @@ def test_raster_and_cycles_give_the_object_and_arm_the_same_light(tmp_path):
 
     look = Look.from_options("environment", True, "none")
     cfg = RenderConfig(intrinsics=CHOC_INTRINSICS.with_size(160, 120), object_ids=AGREE_OBJECTS,
-                       background_names=AGREE_BACKGROUNDS, frames_per_pair=1, table_top_fraction=0.0,
+                       backgrounds=PHOTOS, background_names=AGREE_BACKGROUNDS, frames_per_pair=1, table_top_fraction=0.0,
                        randomise=False, look=look, renderer="hybrid", cycles=CyclesOptions(samples=16, denoise=True))
     inputs = resolve_inputs(cfg)
     job = NewFrameJob(cfg, tmp_path, inputs, cycles_threads=2)

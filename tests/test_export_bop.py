@@ -5,6 +5,8 @@ the dataset's own label/amodal/depth images. The BOP toolkit's own readers and s
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import json
 
 import numpy as np
@@ -22,6 +24,8 @@ from chocaff.dataset.reader import open_dataset
 from chocaff.render.config import RenderConfig, RunOptions
 from chocaff.render.new import run_new_full
 
+PHOTOS = Path(__file__).parent / "data" / "backgrounds"  # test photos with their own tables (not the default set)
+
 OBJECT_IDS = (0, 1, 2, 29)  # box, nonstem, stem and the clear cup: several splits of the default protocol
 
 
@@ -29,7 +33,7 @@ OBJECT_IDS = (0, 1, 2, 29)  # box, nonstem, stem and the clear cup: several spli
 def exported(tmp_path_factory):
     root = tmp_path_factory.mktemp("bop")
     cfg = RenderConfig(seed=3, frames_per_pair=1, table_top_fraction=0.25, object_ids=OBJECT_IDS,
-                       background_names=("000000.png", "000005.png"), randomise=False,
+                       backgrounds=PHOTOS, background_names=("000000.png", "000005.png"), randomise=False,
                        intrinsics=CHOC_INTRINSICS.with_size(320, 240))
     ds = root / "ds"
     run_new_full(cfg, RunOptions(out=ds, workers=1, progress=False, contact_sheet=False))

@@ -242,6 +242,8 @@ from runner_jobs import NoiseJob, names
 from chocaff.dataset.manifest import write_dataset_card, write_split_manifests
 from chocaff.runner.driver import run_frames
 
+PHOTOS = Path(__file__).parent / "data" / "backgrounds"  # test photos with their own tables (not the default set)
+
 if __name__ == "__main__":
     out = sys.argv[1]
     res = run_frames(NoiseJob(out, sleep=float(sys.argv[2])), names(1, 40), out, workers=2, progress=False)
@@ -553,7 +555,7 @@ def test_check_verifies_the_choc_root_and_reports_extra_files(tmp_path: Path) ->
     lib, gdir = build_assets(tmp_path / "assets")
     out = tmp_path / "out"
     cfg = RenderConfig(seed=5, frames_per_pair=1, objects=lib, grasps=gdir, limit=2,
-                       background_names=("000000.png", "000001.png"))
+                       backgrounds=PHOTOS, background_names=("000000.png", "000001.png"))
     run_new_full(cfg, RunOptions(out=out, workers=1, progress=False, contact_sheet=False))
     listed = (out / HASH_LIST).read_text().splitlines()
     assert any("/annotations/" in ln for ln in listed) and any("extra/grasps/" in ln for ln in listed)

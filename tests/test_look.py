@@ -25,6 +25,8 @@ from chocaff.render.new import run_new_full
 from chocaff.scene.camera_effects import CameraEffects
 from chocaff.scene.look import Look, compose
 
+PHOTOS = Path(__file__).parent / "data" / "backgrounds"  # test photos with their own tables (not the default set)
+
 SMALL = CHOC_INTRINSICS.with_size(320, 240)
 ALWAYS = CameraEffects(defocus_probability=1.0, motion_probability=1.0, jpeg_probability=1.0)
 #: A photo with its own table (plane shadows from its JSON) and two room views (tablecloth and clutter).
@@ -35,7 +37,7 @@ PLAIN = Look.from_options("environment", True, "none")
 
 
 def _config(**kw) -> RenderConfig:
-    base = dict(intrinsics=SMALL, object_ids=OBJECTS, background_names=BACKGROUNDS, frames_per_pair=2,
+    base = dict(intrinsics=SMALL, object_ids=OBJECTS, backgrounds=PHOTOS, background_names=BACKGROUNDS, frames_per_pair=2,
                 table_top_fraction=0.5, randomise=False, look=PLAIN, seed=4)
     return RenderConfig(**{**base, **kw})
 

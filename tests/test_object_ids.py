@@ -9,6 +9,8 @@ checked against the ray caster, which places the meshes from the annotation JSON
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import hashlib
 import json
 from dataclasses import replace
@@ -24,6 +26,8 @@ from chocaff.core.camera import CHOC_INTRINSICS
 from chocaff.core.errors import ChocaffError
 from chocaff.core.images import read_image
 from chocaff.mesh.label_library import OWN_ID_BASE, assign_object_ids, read_label_library
+
+PHOTOS = Path(__file__).parent / "data" / "backgrounds"  # test photos with their own tables (not the default set)
 
 SIZE = (160, 120)
 CAMERA = ro.Camera.choc(*SIZE)
@@ -140,7 +144,7 @@ def test_render_numbers_held_containers_without_ids(tmp_path, label):
     assert _id(objs / "cup.usdc") is None
     (tmp_path / "mine.toml").write_text(PROTOCOL)
     cfg = RenderConfig(objects=objs, protocol=str(tmp_path / "mine.toml"), frames_per_pair=2,
-                       table_top_fraction=0.0, background_names=("000003.png",), object_ids=(1001,),
+                       table_top_fraction=0.0, backgrounds=PHOTOS, background_names=("000003.png",), object_ids=(1001,),
                        intrinsics=CHOC_INTRINSICS.with_size(*SIZE), randomise=False,
                        limit=2, distractors=False, second_hand=False)  # the oracle: object + arm
     run = run_new_full(cfg, RunOptions(out=tmp_path / "out", workers=1, progress=False, contact_sheet=False))

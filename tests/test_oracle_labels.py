@@ -34,6 +34,8 @@ from chocaff.core.camera import CHOC_INTRINSICS
 from chocaff.core.images import read_image
 from chocaff.dataset.reader import open_dataset
 
+PHOTOS = Path(__file__).parent / "data" / "backgrounds"  # test photos with their own tables (not the default set)
+
 SIZE = (160, 120)
 #: Four boxes, four nonstems, four stems of the bundled library (categories asserted below).
 OBJECTS = (0, 4, 6, 10, 1, 7, 29, 37, 2, 5, 11, 23)
@@ -113,7 +115,7 @@ def generated(tmp_path_factory):
     out = tmp_path_factory.mktemp("oracle") / "new"
     cfg = RenderConfig(seed=11, frames_per_pair=FRAMES_PER_PAIR, table_top_fraction=0.15,
                        intrinsics=CHOC_INTRINSICS.with_size(*SIZE), max_clip=0.35, randomise=False,
-                       object_ids=OBJECTS, background_names=BACKGROUNDS,
+                       object_ids=OBJECTS, backgrounds=PHOTOS, background_names=BACKGROUNDS,
                        distractors=False, second_hand=False)  # the oracle draws object + arm
     run = run_new_full(cfg, RunOptions(out=out, workers=2, progress=False, contact_sheet=False))
     assert not run.result.failures

@@ -4,6 +4,8 @@ reproduces exactly from the written CHOC root (a second, independent route to th
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import trimesh
 
@@ -11,6 +13,8 @@ from chocaff.core.images import read_image
 from chocaff.hands import contact
 from chocaff.hands import grasps as grasp_meshes
 from chocaff.hands.own import cache_folder
+
+PHOTOS = Path(__file__).parent / "data" / "backgrounds"  # test photos with their own tables (not the default set)
 
 PROTOCOL = """
 name = "mine"
@@ -53,7 +57,7 @@ def test_own_container_gets_hand_held_frames_with_exact_labels(tmp_path):
     assert res.exit_code == 0, res.output
     (tmp_path / "mine.toml").write_text(PROTOCOL)
     cfg = RenderConfig(objects=objs, protocol=str(tmp_path / "mine.toml"), frames_per_pair=3,
-                       table_top_fraction=0.0, background_names=("000000.png",))
+                       table_top_fraction=0.0, backgrounds=PHOTOS, background_names=("000000.png",))
     out = tmp_path / "out"
     run = run_new_full(cfg, RunOptions(out=out, workers=1, progress=False, contact_sheet=False))
     folder = cache_folder(objs / "cup.usdc")

@@ -48,7 +48,7 @@ def test_bundled_data_is_complete():
     assert len(sorted(lib.glob("*.usdc"))) == 48
     assert (lib / "object_datastructure.json").is_file()
     assert len(sorted((lib / "grasps" / "meshes").glob("*.glb"))) == 288
-    assert len(sorted(assets.backgrounds_dir().glob("*.png"))) >= 8
+    assert len(sorted(assets.backgrounds_dir().glob("*.jpg"))) == 39
     assert {p.name for p in assets.manifests_dir().glob("*.toml")} >= {"choc_aff.toml", "default.toml"}
 
 

@@ -39,14 +39,14 @@ def test_choc_aff_counts_and_ids():
 
 
 def test_default_protocol_bundled_backgrounds():
-    """The 37 bundled backgrounds: two photos and every view of two panoramas held out; each object sees
+    """The 39 bundled backgrounds: every view of three panoramas held out; each object sees
     backgrounds_per_object of its split's backgrounds, drawn per (split, object), never across a hold-out."""
     from chocaff.core.assets import backgrounds_dir
 
     p = read_protocol("default")
     bgs = sorted(f.name for f in backgrounds_dir().iterdir() if f.suffix in (".png", ".jpg"))
-    assert len(bgs) == 37
-    held = ["000001.png", "000005.png", "000016.jpg", "000017.jpg", "000036.jpg"]
+    assert len(bgs) == 39
+    held = ["000016.jpg", "000017.jpg", "000029.jpg", "000036.jpg", "000042.jpg", "000047.jpg"]
     res = p.resolve(range(48), bgs)
     assert {b for _, b in res["test_background"]} <= set(held)
     assert not {b for _, b in res["training"]} & set(held)
@@ -63,7 +63,7 @@ def test_default_protocol_bundled_backgrounds():
     # the same views of one panorama are held out together (the JSON names the panorama)
     import json
     source = {b: json.loads((backgrounds_dir() / b).with_suffix(".json").read_text()).get("source", "") for b in bgs}
-    for b in held[2:]:
+    for b in held:
         pano = source[b].split(" panorama")[0]
         assert all(x in held for x in bgs if source[x].split(" panorama")[0] == pano), pano
 

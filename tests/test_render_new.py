@@ -22,6 +22,8 @@ from chocaff.render.config import RenderConfig, RunOptions
 from chocaff.render.frame_files import depth_mm
 from chocaff.render.new import run_new_full
 
+PHOTOS = Path(__file__).parent / "data" / "backgrounds"  # test photos with their own tables (not the default set)
+
 OBJECT_IDS = (0, 1, 2, 4)  # box, nonstem, stem, box: training, validation, test_instances, validation
 
 
@@ -62,7 +64,7 @@ def generated(tmp_path_factory):
     root = tmp_path_factory.mktemp("newdata")
     lib, gdir = build_assets(root / "assets")
     cfg = RenderConfig(seed=5, frames_per_pair=2, table_top_fraction=0.25, objects=lib, grasps=gdir,
-                       background_names=("000000.png", "000001.png", "000002.png"),
+                       backgrounds=PHOTOS, background_names=("000000.png", "000001.png", "000002.png"),
                        second_hand=False)  # the second arm: tests/test_clutter.py
     run = run_new_full(cfg, RunOptions(out=root / "out", workers=1, progress=False, contact_sheet=True))
     return cfg, run, lib, gdir, root / "out"

@@ -16,8 +16,10 @@ of 0.18 on the view's log-average luminance, then the ACES filmic curve and
 sRGB encoding.
 
 Run: ``python -m chocaff.scene.hdri_views backgrounds 9 DIR/bpy DIR/pmndrs``: the 28
-views become the bundled backgrounds 000009.jpg ... 000036.jpg, after the 9 photos
-(needs the OpenEXR package, which chocaff itself does not depend on).
+views become the bundled backgrounds 000009.jpg ... 000036.jpg; ``... --table backgrounds 37 DIR/bpy
+DIR/pmndrs``: the 11 views looking down at the table (`TABLE_VIEWS`), 000037.jpg ... 000047.jpg (needs the
+OpenEXR package, which chocaff itself does not depend on; the folders hold the panoramas under their own
+names, as `backgrounds/hdri/` holds them prefixed blender-/pmndrs-).
 """
 
 from __future__ import annotations
@@ -113,6 +115,23 @@ VIEWS: tuple[ViewSpec, ...] = (
     )),
 )
 
+#: Views that look down at the table as CHOC's camera does (28-36 degrees down, 0.4-0.55 m above the top): the
+#: table fills most of the frame, the room shows beyond its far edge. 000037.jpg ... in this order.
+TABLE_VIEWS: tuple[ViewSpec, ...] = tuple(
+    ViewSpec(n, yaw, pitch, h, scene, BPY.get(n, n), c) for n, c, yaw, pitch, h, scene in (
+        ("interior", "bpy", 60.0, 32.0, 0.45, "indoor"),
+        ("interior", "bpy", 220.0, 30.0, 0.5, "indoor"),
+        ("apartment", "pmndrs", 90.0, 32.0, 0.45, "indoor"),
+        ("apartment", "pmndrs", 270.0, 30.0, 0.5, "indoor"),
+        ("hall", "pmndrs", 240.0, 28.0, 0.55, "indoor"),
+        ("lab", "pmndrs", 120.0, 34.0, 0.45, "indoor"),
+        ("lobby", "pmndrs", 270.0, 30.0, 0.5, "indoor"),
+        ("workshop", "pmndrs", 100.0, 36.0, 0.4, "indoor"),
+        ("warehouse", "pmndrs", 270.0, 30.0, 0.55, "indoor"),
+        ("courtyard", "bpy", 180.0, 32.0, 0.45, "outdoor"),
+        ("park", "pmndrs", 180.0, 30.0, 0.5, "outdoor"),
+    ))
+
 
 def view_json(spec: ViewSpec, k: Intrinsics, sha256: str) -> dict:
     """The background JSON of one view: provenance, licence and the placement geometry."""
@@ -140,7 +159,8 @@ def view_json(spec: ViewSpec, k: Intrinsics, sha256: str) -> dict:
 
 
 def main(argv: list[str] | None = None) -> None:  # pragma: no cover - a maintainer's one-off
-    """OUT_DIR FIRST_INDEX DIR... : write views as OUT_DIR/<6-digit index>.jpg + .json, in VIEWS order."""
+    """[--table] OUT_DIR FIRST_INDEX DIR... : write views as OUT_DIR/<6-digit index>.jpg + .json, in VIEWS order
+    (TABLE_VIEWS with --table)."""
     import hashlib
     import io
     import sys
@@ -151,9 +171,12 @@ def main(argv: list[str] | None = None) -> None:  # pragma: no cover - a maintai
     from chocaff.core.atomic import write_bytes, write_json
     from PIL import Image
 
-    args = sys.argv[1:] if argv is None else argv
+    args = list(sys.argv[1:] if argv is None else argv)
+    views = VIEWS
+    if args and args[0] == "--table":
+        views, args = TABLE_VIEWS, args[1:]
     out, first, dirs = Path(args[0]), int(args[1]), [Path(a) for a in args[2:]]
-    for i, spec in enumerate(VIEWS, start=first):
+    for i, spec in enumerate(views, start=first):
         src = next(d / f"{spec.hdri}.exr" for d in dirs if d.name == spec.collection)
         pano = np.asarray(OpenEXR.File(str(src)).channels()["RGB"].pixels, dtype=np.float32)
         img = tone_map(equirect_to_perspective(pano, spec.yaw_deg, spec.pitch_deg, CHOC_INTRINSICS))

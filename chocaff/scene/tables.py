@@ -159,9 +159,9 @@ def _layers(kind: str, variant: int, size: int) -> tuple[np.ndarray, np.ndarray]
         shade = 1.0 + 0.015 * fine + 0.02 * _noise(rng, size, size / 10)
     elif kind == "stone":  # veins (marble) over a granular body
         turb = _noise(rng, size, size / 16) + 0.5 * _noise(rng, size, size / 40)
-        veins = np.abs(np.sin(2 * np.pi * (xx * 2.0 + yy * 1.0) + 2.2 * turb)) ** 0.25
+        veins = np.exp(-np.abs(np.sin(2 * np.pi * (xx * 1.5 + yy * 0.7) + 1.6 * turb)) / 0.05)
         grain = _noise(rng, size, 1.0)
-        mix = np.clip(1.0 - veins + 0.12 * grain, 0, 1)
+        mix = np.clip(0.55 * veins * (0.6 + 0.4 * np.tanh(_noise(rng, size, size / 20))) + 0.08 * grain + 0.08, 0, 1)
         shade = 1.0 + 0.04 * grain + 0.03 * _noise(rng, size, size / 12)
     elif kind == "glass":
         mix = np.zeros((size, size))
@@ -173,7 +173,7 @@ def _layers(kind: str, variant: int, size: int) -> tuple[np.ndarray, np.ndarray]
     else:  # patterned_cloth: a woven check or stripe of low contrast
         n = int(rng.integers(4, 9))
         stripes = ((xx * n) % 1.0 < 0.3).astype(float)
-        mix = np.clip(stripes + ((yy * n) % 1.0 < 0.3) * (rng.uniform() < 0.6), 0, 1) * 0.7
+        mix = np.clip(stripes + ((yy * n) % 1.0 < 0.3) * (rng.uniform() < 0.6), 0, 1) * 0.45
         mix = cv2.GaussianBlur(mix.astype(np.float32), (0, 0), 1.0).astype(np.float64)
         shade = 1.0 + 0.04 * _noise(rng, size, size / 14) + 0.02 * fine
     mix = np.ascontiguousarray(mix, np.float32)

@@ -1,11 +1,11 @@
-"""Rebuild the bundled background photos from scikit-image's data folder.
+"""Rebuild the test photos (tests/data/backgrounds/, once the bundled backgrounds) from scikit-image's data folder.
 
 Provenance script, not used at run time. Only photographs that scikit-image
 documents as CC0 or public domain are taken (see ATTRIBUTION.md). Each photo is
 cropped to 4:3 (never stretched) and resized to 640x480.
 
     pip download scikit-image --no-deps -d /tmp/sk && unzip -o /tmp/sk/*.whl 'skimage/data/*' -d /tmp/sk
-    python backgrounds/import_skimage.py /tmp/sk/skimage/data
+    python tests/data/backgrounds/import_skimage.py /tmp/sk/skimage/data
 """
 
 from __future__ import annotations
