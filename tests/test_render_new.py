@@ -254,4 +254,7 @@ def test_user_backgrounds_without_json(generated, tmp_path):
     assert {r.background for r in run.result.records} == {"000000.png", "000001.jpg"}
     card = json.loads((tmp_path / "out" / "dataset.json").read_text())
     assert card["background_info"]["000000.png"]["from_json"] is False
+    # no support plane known: no shadow cast on the photo at all (neither the sun's nor the contact shadow)
+    for r in run.result.records:
+        assert r.extra.get("plane_shadow") is None and r.extra.get("contact_shadow") is None, r.index
     assert read_image(frame_path(tmp_path / "out", "rgb", "000001"), mode="rgb").shape == (480, 640, 3)

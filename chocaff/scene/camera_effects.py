@@ -267,13 +267,34 @@ def grain_parts(instance: np.ndarray) -> list[GrainPart]:
     return out
 
 
-def _soften(rgba: np.ndarray, part: np.ndarray, sigma: float) -> np.ndarray:
-    """The layer with one part's pixels (and a 2-pixel rim) taken from the layer blurred by `sigma`."""
-    blurred = blur_layer(rgba, sigma, 0.0, 0.0)
-    grow = cv2.dilate(part.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))) > 0
-    out = rgba.copy()
-    out[grow, :3] = blurred[grow, :3]
-    return out
+def _soften(layer: np.ndarray, p: "GrainPart", goal: float) -> tuple[np.ndarray, float]:
+    """The layer with one part (and a 2-pixel rim) softened by the smallest Gaussian of SOFTEN_SIGMAS_PX that
+    brings its grain within GRAIN_TOLERANCE of `goal` (the largest where none does; binary search), blurred
+    premultiplied on the part's box only; (layer, sigma), sigma 0 when it needs none."""
+    if median_residual(layer[:, :, :3], p.inside) <= GRAIN_TOLERANCE * goal:
+        return layer, 0.0
+    ys, xs = _window(p.part, int(math.ceil(3 * SOFTEN_SIGMAS_PX[-1])) + _BLUR_REACH + 2)
+    crop = layer[ys, xs]
+    pre = _premultiplied(crop)
+    grow = cv2.dilate(p.part[ys, xs].astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (5, 5))) > 0
+    inside = p.inside[ys, xs]
+
+    def trial(sigma: float) -> np.ndarray:
+        blurred = _straight(cv2.GaussianBlur(pre, (0, 0), sigma, borderType=cv2.BORDER_CONSTANT))
+        out = crop.copy()
+        out[grow, :3] = blurred[grow, :3]
+        return out
+
+    lo, hi, best = 0, len(SOFTEN_SIGMAS_PX) - 1, len(SOFTEN_SIGMAS_PX) - 1
+    while lo <= hi:
+        mid = (lo + hi) // 2
+        if median_residual(trial(SOFTEN_SIGMAS_PX[mid])[:, :, :3], inside) <= GRAIN_TOLERANCE * goal:
+            best, hi = mid, mid - 1
+        else:
+            lo = mid + 1
+    out = layer.copy()
+    out[ys, xs] = trial(SOFTEN_SIGMAS_PX[best])
+    return out, SOFTEN_SIGMAS_PX[best]
 
 
 def _noise_for(rgb: np.ndarray, p: GrainPart, field: np.ndarray, weight: np.ndarray, target: float) -> float:
@@ -289,7 +310,7 @@ def _noise_for(rgb: np.ndarray, p: GrainPart, field: np.ndarray, weight: np.ndar
         return median_residual(noisy, inside)
 
     lo, hi = 0.0, max(4.0 * target / (0.6745 * _NOISE_RESIDUAL_GAIN), 1.0)
-    for _ in range(10):
+    for _ in range(8):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if have(mid) < target else (lo, mid)
     return 0.5 * (lo + hi)
@@ -318,13 +339,7 @@ def match_grain(rgba: np.ndarray, photo: np.ndarray, instance: np.ndarray, seed:
     def attempt(goals):
         layer, soften = rgba, []
         for p, goal in zip(parts, goals):
-            sigma = 0.0
-            if median_residual(layer[:, :, :3], p.inside) > GRAIN_TOLERANCE * goal:
-                for sigma in SOFTEN_SIGMAS_PX:
-                    trial = _soften(layer, p.part, sigma)
-                    if median_residual(trial[:, :, :3], p.inside) <= GRAIN_TOLERANCE * goal:
-                        break
-                layer = trial
+            layer, sigma = _soften(layer, p, goal)
             soften.append(sigma)
         rgb = alpha_composite(layer, photo)
         noise = np.zeros(instance.shape, np.float32)

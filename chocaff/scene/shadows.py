@@ -16,8 +16,9 @@ Pure functions; the camera is the OpenGL camera of the renderers (x right, y up,
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -42,13 +43,16 @@ class Plane:
         return cls((0.0, math.cos(p), math.sin(p)), float(camera_height_m))
 
 
+@functools.lru_cache(maxsize=8)
 def pixel_rays(intrinsics, size: tuple[int, int] | None = None) -> np.ndarray:
-    """(H, W, 3) unnormalised OpenGL-camera rays through the pixel centres (z = -1)."""
+    """(H, W, 3) unnormalised OpenGL-camera rays through the pixel centres (z = -1); cached, read-only."""
     w, h = size or (intrinsics.width, intrinsics.height)
     u = (np.arange(w) + 0.5 - intrinsics.cx) / intrinsics.fx
     v = -(np.arange(h) + 0.5 - intrinsics.cy) / intrinsics.fy
     uu, vv = np.meshgrid(u, v)
-    return np.stack([uu, vv, -np.ones_like(uu)], axis=-1)
+    out = np.stack([uu, vv, -np.ones_like(uu)], axis=-1)
+    out.setflags(write=False)
+    return out
 
 
 def support_mask(intrinsics, plane: Plane, rows: tuple[float, float]) -> np.ndarray:
@@ -297,8 +301,25 @@ def plane_occlusion(point_sets, plane: Plane, intrinsics, region: np.ndarray, ib
     Every direction of a cosine-distributed set, weighted by the environment's radiance there, casts the
     occluders' convex silhouettes (`hull_view`) filtered as wide as the spacing of the directions."""
     sets = [np.asarray(p, np.float64).reshape(-1, 3) for p in point_sets if len(p)]
-    out = np.zeros(region.shape, np.float32)
     if not sets or not region.any():
+        return np.zeros(region.shape, np.float32)
+    # smooth by nature: computed at 1/OCCLUSION_SCALE resolution, then resized (bilinear) to the frame's
+    f = OCCLUSION_SCALE
+    small_k = replace(intrinsics, fx=intrinsics.fx / f, fy=intrinsics.fy / f, cx=intrinsics.cx / f,
+                      cy=intrinsics.cy / f, width=intrinsics.width // f, height=intrinsics.height // f)
+    small = cv2.resize(region.astype(np.float32), (small_k.width, small_k.height), interpolation=cv2.INTER_AREA) > 0.5
+    occ = _occlusion(sets, plane, small_k, small, ibl, n)
+    out = cv2.resize(occ, (region.shape[1], region.shape[0]), interpolation=cv2.INTER_LINEAR)
+    return np.where(region, np.clip(out, 0.0, 1.0), 0.0).astype(np.float32)
+
+
+#: The occlusion is smooth: it is computed at this fraction of the frame's resolution.
+OCCLUSION_SCALE = 2
+
+
+def _occlusion(sets, plane: Plane, intrinsics, region: np.ndarray, ibl, n: int) -> np.ndarray:
+    out = np.zeros(region.shape, np.float32)
+    if not region.any():
         return out
     dirs = hemisphere_directions(plane.normal, n)
     weights = environment_weights(ibl, dirs)

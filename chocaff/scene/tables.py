@@ -57,8 +57,8 @@ ROUGHNESS = {"wood": (0.25, 0.55), "laminate": (0.3, 0.5), "stone": (0.1, 0.35),
 TILE_M = {"wood": (0.6, 1.2), "laminate": (0.5, 1.0), "stone": (0.4, 0.9), "glass": (0.5, 1.0), "cloth": (0.3, 0.6),
           "patterned_cloth": (0.12, 0.3)}
 MAT_PROBABILITY = 0.25  # a place mat under where things stand
-TEXTURE_SIZE = 512
-VARIANTS = 8  # distinct noise fields per material (the seed mod this): a few cached layers, colours per frame
+TEXTURE_SIZE = 256
+VARIANTS = 4  # distinct noise fields per material (the seed mod this): a few cached layers, colours per frame
 GLASS_TRANSMISSION = (0.55, 0.8)
 
 
@@ -296,7 +296,7 @@ def paint_table(photo: np.ndarray, draw: TableDraw, k: Intrinsics, camera_height
     edge = np.minimum(np.minimum(side, (draw.far_m - y) / np.maximum(px_m, 1e-6)),
                       (y - draw.near_m) / np.maximum(px_m, 1e-6))
     cover = np.where(hits, np.clip(edge + 0.5, 0.0, 1.0), 0.0).astype(np.float32)
-    front_cover = _front_face(k, camera_height_m, pitch_deg, draw)
+    front_cover, under_table = _front_face(k, camera_height_m, pitch_deg, draw)
     rows, cols = np.nonzero((cover + front_cover).any(axis=1))[0], np.nonzero((cover + front_cover).any(axis=0))[0]
     if len(rows) == 0:
         return photo, cover
@@ -335,7 +335,7 @@ def paint_table(photo: np.ndarray, draw: TableDraw, k: Intrinsics, camera_height
     fc = front_cover[win][..., None]
     edge_albedo = table_texture_mean(draw)
     part = part + (edge_albedo * light.front / math.pi * 0.8 - part) * fc
-    under = _under_table(k, camera_height_m, pitch_deg, draw)[win][..., None] * (1.0 - cv[..., None]) * (1.0 - fc)
+    under = under_table[win][..., None] * (1.0 - cv[..., None]) * (1.0 - fc)
     part = part * (1.0 - 0.45 * under)
     painted = np.rint(linear_to_srgb(part) * 255.0).astype(np.uint8)
     result = photo.copy()
@@ -383,23 +383,20 @@ def _front_hits(k: Intrinsics, camera_height_m: float, pitch_deg: float, draw: T
     return t, depth, across
 
 
-def _front_face(k: Intrinsics, camera_height_m: float, pitch_deg: float, draw: TableDraw) -> np.ndarray:
-    """(H, W) float32 coverage of the table top's front face (its thickness under the near edge)."""
+def _front_face(k: Intrinsics, camera_height_m: float, pitch_deg: float, draw: TableDraw
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W) float32 each: coverage of the table top's front face (its thickness under the near edge), and the
+    rays passing under the near edge (the floor beneath the table, in its shade; softened). Zeros when the near
+    edge is below the image."""
+    zero = np.zeros((k.height, k.width), np.float32)
     if draw.near_m <= 0.05:
-        return np.zeros((k.height, k.width), np.float32)
+        return zero, zero
     t, depth, across = _front_hits(k, camera_height_m, pitch_deg, draw)
     px_m = np.maximum(t / k.fy, 1e-6)
     inside = np.minimum(np.minimum(depth, draw.thickness_m - depth), draw.half_width_m - np.abs(across)) / px_m
-    return np.where(t > 0, np.clip(inside + 0.5, 0.0, 1.0), 0.0).astype(np.float32)
-
-
-def _under_table(k: Intrinsics, camera_height_m: float, pitch_deg: float, draw: TableDraw) -> np.ndarray:
-    """(H, W) float32: rays passing under the table's near edge (the floor beneath it, in its shade), softened."""
-    if draw.near_m <= 0.05:
-        return np.zeros((k.height, k.width), np.float32)
-    t, depth, across = _front_hits(k, camera_height_m, pitch_deg, draw)
+    face = np.where(t > 0, np.clip(inside + 0.5, 0.0, 1.0), 0.0).astype(np.float32)
     under = ((t > 0) & (depth > draw.thickness_m) & (np.abs(across) < draw.half_width_m)).astype(np.float32)
-    return cv2.GaussianBlur(under, (0, 0), 2.0)
+    return face, cv2.GaussianBlur(under, (0, 0), 2.0)
 
 
 def _place_mat(albedo: np.ndarray, draw: TableDraw, x: np.ndarray, y: np.ndarray, px_m: np.ndarray) -> np.ndarray:
