@@ -144,5 +144,5 @@ def test_a_run_with_every_effect_and_one_with_none_share_every_label_file(tmp_pa
         e = r["extra"]
         assert e["lighting"]["source"] in ("hdri", "photo") and len(e["lighting"]["gain"]) == 3
         assert e["camera"]["jpeg_quality"] >= 70 and e["camera"]["motion_length_px"] > 0
-        assert "noise_sigma" in e["camera"] and "defocus_sigma_px" in e["camera"]
+        assert e["camera"]["grain"] and "defocus_sigma_px" in e["camera"]  # per rendered part: soften, noise, ratio
         assert "plane_shadow" in e and e["renderer"] == {"backend": "raster"}

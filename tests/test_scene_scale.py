@@ -1,4 +1,4 @@
-"""Scenes at the right scale: background placement geometry, the tablecloth on the support plane, the
+"""Scenes at the right scale: background placement geometry, the table and tablecloth on the support plane, the
 describe-background command, and apparent object size against the pinhole projection of the placed pose
 (oracle: the label renderer's rasterised mask vs the projection formula, and ray-plane intersection)."""
 
@@ -15,7 +15,7 @@ from PIL import Image
 from chocaff.core.assets import backgrounds_dir
 from chocaff.core.camera import CHOC_INTRINSICS as K
 from chocaff.core.errors import ChocaffError
-from chocaff.scene import distractors
+from chocaff.scene import distractors, tables
 from chocaff.scene.backgrounds import horizon_row, read_backgrounds, pitch_from_horizon
 from chocaff.scene.sampler import ObjectGeometry, SamplerConfig, plane_normal, sample_table_pose
 
@@ -25,8 +25,8 @@ BUNDLED = backgrounds_dir()
 def test_room_views_carry_their_geometry_and_licence():
     every = read_backgrounds(BUNDLED)
     assert len(every) >= 24  # the default set (issue 15: at least 24, at least 8 indoor rooms or tables)
-    bgs = [b for b in every if b.file.suffix == ".jpg"]  # the HDRI room views
-    assert len(bgs) == 28
+    bgs = [b for b in every if b.file.suffix == ".jpg"]  # the HDRI views: 28 of rooms, 11 looking down at the table
+    assert len(bgs) == 39
     assert sum(b.scene == "indoor" for b in bgs) >= 8
     for b in bgs:
         data = json.loads(b.file.with_suffix(".json").read_text())
@@ -125,7 +125,7 @@ def test_describe_refuses_a_cube_above_the_horizon():
     assert math.isclose(np.ptp(corners @ np.array([1.0, 0, 0])), 0.1)
 
 
-def test_room_frames_get_a_recorded_tablecloth_that_stays_background(tmp_path):
+def test_room_frames_get_a_recorded_table_that_stays_background(tmp_path):
     from chocaff.render.config import RenderConfig, RunOptions
     from chocaff.render.new import run_new_full
 
@@ -136,9 +136,9 @@ def test_room_frames_get_a_recorded_tablecloth_that_stays_background(tmp_path):
     rows = [json.loads(line) for p in (tmp_path / "d").glob("*/manifest.jsonl") for line in p.read_text().splitlines()]
     assert len(rows) == 2 and not run.result.failures
     for r in rows:
-        cloth = r["extra"]["tablecloth"]
-        assert cloth["pattern"] in distractors.CLOTH_PATTERNS and cloth["tile_m"] > 0
+        table = r["extra"]["table"]
+        assert table["kind"] in tables.TABLE_KINDS and table["tile_m"] > 0  # no strong pattern by default
         label = np.asarray(Image.open(tmp_path / "d" / r["files"]["label"]))
         amodal = np.asarray(Image.open(tmp_path / "d" / r["files"]["amodal"]))
-        # the cloth is painted into the photo only: every non-object, non-arm pixel stays background
+        # the table is painted into the photo only: every non-object, non-arm pixel stays background
         assert set(np.unique(label[(amodal == 0) & (label != 3)])) <= {0}

@@ -129,7 +129,11 @@ class RasterBackend:
                     c, blur_px = self._coverage(group, travel, strength, plane, frame, region)
                     sun = 1.0 - (1.0 - sun) * (1.0 - c)
                     blurs.append(blur_px)
-        occ = plane_occlusion([self._hull_points(i) for i in items], plane, self.intrinsics, region, ibl)
+        occ = np.zeros(photo.shape[:2], np.float32)
+        for group in (held, clutter):  # each group its own light views, as the sun's: clutter moves no other shade
+            if group:
+                o = plane_occlusion([self._hull_points(i) for i in group], plane, self.intrinsics, region, ibl)
+                occ = 1.0 - (1.0 - occ) * (1.0 - o)
         dark = np.clip(strength * sun + env_share * occ, 0.0, 0.95)
         if frame.support_cover is not None:
             dark *= frame.support_cover
