@@ -94,6 +94,28 @@ def test_layers_keep_untouched_photo_bytes_and_darken_in_linear_light():
     assert tuple(layer[2, 3]) == (128, 128, 128, 255) and tuple(layer[1, 3]) == (128, 128, 128, 128)
 
 
+def test_the_catcher_acts_only_where_the_support_surface_shows_and_only_with_a_plane_json():
+    """A table painted on a virtual plane limits Cycles' catcher to its top (as the raster path's shadows); a
+    background whose JSON gives no support plane gets no catcher at all (no shadow where no plane is known)."""
+    import dataclasses
+
+    from chocaff.render.cycles import scene_spec
+    from chocaff.scene.environment import EnvironmentCache
+    from chocaff.scene.lighting import draw_flat_lighting
+    from chocaff.scene.materials import SurfaceCache
+
+    photo = np.full((4, 6, 3), 255, np.uint8)
+    rgba = np.zeros((4, 6, 4), np.float32)
+    cover = np.zeros((4, 6), np.float32)
+    cover[:, 3:] = 1.0
+    _, under = layers_from_passes({"rgba": rgba, "catcher": np.full((4, 6, 3), 0.5, np.float32)}, photo, cover)
+    assert np.all(under[:, :3] == 255) and np.all(under[1:, 4:] == 188)  # half the linear light on the table only
+    frame = dataclasses.replace(_frame([], draw_flat_lighting(np.random.default_rng(0))), shadows=True)
+    assert "support_plane" not in scene_spec(frame, CyclesOptions(), 1, SurfaceCache(), EnvironmentCache())[0]
+    known = dataclasses.replace(frame, background=type("Known", (_Plane,), {"plane_from_json": True})())
+    assert "support_plane" in scene_spec(known, CyclesOptions(), 1, SurfaceCache(), EnvironmentCache())[0]
+
+
 def test_principled_mapping_glass_skin_and_texture():
     import trimesh
 

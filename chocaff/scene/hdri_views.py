@@ -12,8 +12,9 @@ drawn on exactly that plane) and the capture height of the panorama itself.
 
 The panoramas are small (1024x512 and 512x256), so the views are soft, like a
 photo focused on a hand-held object. Tone mapping: exposure to a mid-grey key
-of 0.18 on the view's log-average luminance, then the ACES filmic curve and
-sRGB encoding.
+of 0.18, metered halfway between the view's and the whole panorama's
+log-average luminance (`EXPOSURE_LOCK`: views differ in brightness as photos
+do), then the ACES filmic curve and sRGB encoding.
 
 Run: ``python -m chocaff.scene.hdri_views backgrounds 9 DIR/bpy DIR/pmndrs``: the 28
 views become the bundled backgrounds 000009.jpg ... 000036.jpg; ``... --table backgrounds 37 DIR/bpy
@@ -69,11 +70,34 @@ def equirect_to_perspective(pano: np.ndarray, yaw_deg: float, pitch_deg: float, 
     return cv2.remap(padded, map_x + 2.0, map_y, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
-def tone_map(radiance: np.ndarray, key: float = 0.18) -> np.ndarray:
-    """Linear HDR RGB -> uint8 sRGB: exposure to `key` on the log-average luminance, ACES filmic, sRGB."""
+#: How far a view's exposure is locked to its panorama's (0: metered on the view alone, every view at the same
+#: mean brightness; 1: one exposure per room, a view toward a window as much brighter as it is). Halfway, as a
+#: camera's auto-exposure leaves a dim corner dimmer and a sunny window brighter: the views differ in brightness
+#: as photos do, and the frames' light (matched to each photo) follows them.
+EXPOSURE_LOCK = 0.5
+
+
+def log_average(radiance: np.ndarray, weights: np.ndarray | None = None) -> float:
+    """The (weighted) log-average luminance of linear RGB (negative and non-finite values read as 0)."""
     rad = np.clip(np.nan_to_num(np.asarray(radiance, dtype=np.float64), nan=0.0, posinf=0.0), 0.0, None)
-    lum = rad @ np.array([0.2126, 0.7152, 0.0722])
-    x = rad * (key / float(np.exp(np.mean(np.log(lum + 1e-4)))))
+    log = np.log(rad @ np.array([0.2126, 0.7152, 0.0722]) + 1e-4)
+    if weights is None:
+        return float(np.exp(log.mean()))
+    w = np.broadcast_to(weights, log.shape)
+    return float(np.exp((log * w).sum() / w.sum()))
+
+
+def panorama_log_average(pano: np.ndarray) -> float:
+    """The log-average luminance of a whole equirectangular panorama (each pixel by its solid angle)."""
+    rows = np.cos((np.arange(pano.shape[0]) + 0.5) / pano.shape[0] * math.pi - math.pi / 2)[:, None]
+    return log_average(pano, rows)
+
+
+def tone_map(radiance: np.ndarray, key: float = 0.18, reference: float | None = None) -> np.ndarray:
+    """Linear HDR RGB -> uint8 sRGB: exposure to `key` on the log-average luminance (or on `reference`), ACES
+    filmic, sRGB."""
+    rad = np.clip(np.nan_to_num(np.asarray(radiance, dtype=np.float64), nan=0.0, posinf=0.0), 0.0, None)
+    x = rad * (key / (log_average(rad) if reference is None else reference))
     aces = np.clip((x * (2.51 * x + 0.03)) / (x * (2.43 * x + 0.59) + 0.14), 0.0, 1.0)
     srgb = np.where(aces <= 0.0031308, 12.92 * aces, 1.055 * np.power(aces, 1 / 2.4) - 0.055)
     return np.clip(np.rint(srgb * 255.0), 0, 255).astype(np.uint8)
@@ -179,7 +203,9 @@ def main(argv: list[str] | None = None) -> None:  # pragma: no cover - a maintai
     for i, spec in enumerate(views, start=first):
         src = next(d / f"{spec.hdri}.exr" for d in dirs if d.name == spec.collection)
         pano = np.asarray(OpenEXR.File(str(src)).channels()["RGB"].pixels, dtype=np.float32)
-        img = tone_map(equirect_to_perspective(pano, spec.yaw_deg, spec.pitch_deg, CHOC_INTRINSICS))
+        view = equirect_to_perspective(pano, spec.yaw_deg, spec.pitch_deg, CHOC_INTRINSICS)
+        metered = log_average(view) ** (1.0 - EXPOSURE_LOCK) * panorama_log_average(pano) ** EXPOSURE_LOCK
+        img = tone_map(view, reference=metered)
         buf = io.BytesIO()
         Image.fromarray(img).save(buf, format="JPEG", quality=90, optimize=True)  # soft views: JPEG is 5x smaller
         write_bytes(out / f"{i:06d}.jpg", buf.getvalue())
