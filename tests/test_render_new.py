@@ -157,11 +157,16 @@ def test_render_choc_on_the_generated_root_reproduces_the_labels(generated, tmp_
     assert not again.result.failures and len(again.result.records) == len(run.result.records)
     for mine, theirs in zip(run.result.records, again.result.records):
         assert (mine.index, mine.split) == (theirs.index, theirs.split)
+        clutter = mine.extra.get("distractors") or mine.extra.get("distractor_containers")
         for kind in ("label", "affordance"):
             a = read_image(out / mine.files[kind], mode="label")
             b = read_image(tmp_path / "aff" / theirs.files[kind], mode="label")
-            assert np.array_equal(a, b), (mine.index, kind)
-        assert theirs.qc_iou is None or theirs.qc_iou == 1.0
+            if not clutter:
+                assert np.array_equal(a, b), (mine.index, kind)
+            else:  # a CHOC root cannot carry clutter: where it hides the object, --choc labels the object
+                diff = a != b
+                assert (a[diff] == 0).all() and np.isin(b[diff], (1, 2)).all(), (mine.index, kind)
+        assert clutter or theirs.qc_iou is None or theirs.qc_iou == 1.0
 
 
 def test_same_seed_same_bytes(generated, tmp_path):
@@ -230,10 +235,10 @@ def test_default_run_from_the_cli_reduced(tmp_path, monkeypatch):
         diff = ours != back
         if not (r.extra.get("distractors") or r.extra.get("distractor_containers")):
             assert not diff.any(), r.index
-            exact += 1
         else:  # a CHOC root cannot carry distractors: where one hides the object, --choc labels the object
             assert (ours[diff] == 0).all() and np.isin(back[diff], (1, 2)).all(), r.index
-    assert exact > 0
+        exact += not diff.any()
+    assert exact > 0  # every default background lays a table with clutter: most of it hides nothing
 
 
 def test_user_backgrounds_without_json(generated, tmp_path):
