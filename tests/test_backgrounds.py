@@ -93,3 +93,12 @@ def test_errors_name_the_file(tmp_path):
         read_backgrounds(tmp_path)
     (tmp_path / "000000.json").write_text(json.dumps({"support_plane": {"rows": [0.7, 1.0]}}))
     assert read_backgrounds(tmp_path)[0].support_rows == (0.7, 1.0)
+
+
+def test_a_bad_environment_key_is_one_line_naming_the_json(tmp_path):
+    Image.new("RGB", (640, 480), (10, 120, 30)).save(tmp_path / "a.png")
+    (tmp_path / "a.json").write_text(json.dumps({"environment": {"hdri": "x"}}))
+    with pytest.raises(ChocaffError, match="a.json.*environment must be"):
+        read_backgrounds(tmp_path)
+    (tmp_path / "a.json").write_text(json.dumps({"environment": {"hdri": "pmndrs-lab", "yaw_deg": 30}}))
+    assert read_backgrounds(tmp_path)[0].environment == ("pmndrs-lab", 30.0)

@@ -86,3 +86,42 @@ def test_draw_is_deterministic_recorded_and_follows_the_photo_exposure():
             # white balance: the lit map is warmer (red over blue) like the photo
             assert mean[0] > mean[2]
     assert {fl.source for fl in many} == {"hdri", "photo"}
+
+
+def test_a_room_view_is_lit_by_its_own_panorama_at_the_turn_that_shows_it():
+    """The bundled views name the HDRI they show and the yaw; own_share of their HDRI-lit frames take exactly that
+    light. Oracle: the view's pixels against the panorama sampled through the frame's own camera_from_env (the
+    map look-up every backend uses: u = atan2(x, -z), v = acos(y)) correlate as one image."""
+    import math
+
+    import cv2
+
+    from chocaff.core.camera import CHOC_INTRINSICS as K
+    from chocaff.scene.backgrounds import bundled_backgrounds
+    from chocaff.scene.shadows import pixel_rays
+
+    bg = next(b for b in bundled_backgrounds() if b.name == "000010.jpg")  # the hotel room, turned 140 degrees
+    assert bg.environment == ("blender-interior", 140.0)
+    photo = bg.read()
+    cache = EnvironmentCache()
+    draws = [draw_environment_lighting(np.random.default_rng(s), background_name=bg.name, photo=photo,
+                                       pitch_deg=bg.camera_pitch_deg, scene=bg.scene, cache=cache,
+                                       own=bg.environment) for s in range(40)]
+    own = [d for d in draws if d.params["own_view"]]
+    assert own and all(d.name == "blender-interior" and d.yaw_deg == 140.0 for d in own)
+    hdri_lit = [d for d in draws if d.source == "hdri"]
+    assert 0.5 < len(own) / len(hdri_lit) < 0.9  # own_share 0.7 of them
+    assert not any(d.params["own_view"] for d in draws if d.source == "photo")
+    pano = next(h for h in cache.hdris if h.name == "blender-interior").read()
+    rays = pixel_rays(K)
+    e = (rays / np.linalg.norm(rays, axis=-1, keepdims=True)) @ np.asarray(own[0].camera_from_env)
+    h, w = pano.shape[:2]
+    u = (np.arctan2(e[..., 0], -e[..., 2]) / (2 * math.pi) + 0.5) * w - 0.5
+    v = np.arccos(np.clip(e[..., 1], -1, 1)) / math.pi * h - 0.5
+    seen = cv2.remap(pano, u.astype(np.float32) % w, v.astype(np.float32), cv2.INTER_LINEAR)
+    grey = lambda x: np.log(x @ np.array([0.2126, 0.7152, 0.0722]) + 1e-3).ravel()  # noqa: E731
+    assert np.corrcoef(grey(seen), grey(photo / 255.0))[0, 1] > 0.9
+    # without the own view the draws are those of before (no other draw moved)
+    plain = draw_environment_lighting(np.random.default_rng(3), background_name=bg.name, photo=photo,
+                                      pitch_deg=bg.camera_pitch_deg, scene=bg.scene, cache=cache)
+    assert plain.params["own_view"] is False

@@ -264,7 +264,7 @@ class FrameDescriber:
 
         scene = bg.scene if bg.scene in ("indoor", "outdoor") else None
         return draw_environment_lighting(rng, background_name=bg.name, photo=photo, pitch_deg=bg.camera_pitch_deg,
-                                         scene=scene, cache=self.environments)
+                                         scene=scene, cache=self.environments, own=bg.environment)
 
 
 def _tone(grasp: "Grasp") -> tuple[float, float, float]:

@@ -57,6 +57,8 @@ class Background:
     #: seen from table-to-chest height) and every frame lays a tablecloth on the plane (chocaff.scene.distractors)
     surface: str = "photo"
     scene: str | None = None  # "indoor" | "outdoor", as the JSON says
+    #: the bundled HDRI the photo is a view of and the turn that shows it (JSON "environment": {"hdri", "yaw_deg"})
+    environment: tuple[str, float] | None = None
 
     def read(self) -> np.ndarray:
         """(H, W, 3) uint8 RGB at `target_size` (crop to aspect, then resize; never stretched)."""
@@ -137,6 +139,16 @@ def _surface(data: dict, path: Path) -> str:
     return surface
 
 
+def _environment(data: dict, path: Path) -> tuple[str, float] | None:
+    env = data.get("environment")
+    if env is None:
+        return None
+    try:
+        return str(env["hdri"]), float(env["yaw_deg"])
+    except (TypeError, KeyError, ValueError):
+        raise ChocaffError(f"environment must be {{\"hdri\": NAME, \"yaw_deg\": DEGREES}}, got {env!r}", path) from None
+
+
 def horizon_row(pitch_deg: float, fy: float, cy: float) -> float:
     """Image row of the horizon of a pinhole camera pitched down by `pitch_deg` (negative: above the image)."""
     return cy - fy * math.tan(math.radians(pitch_deg))
@@ -181,6 +193,7 @@ def read_backgrounds(folder: "str | Path", *, size: tuple[int, int] = DEFAULT_SI
             camera_height_m=height, camera_pitch_deg=pitch, support_rows=rows,
             licence=data.get("licence"), source=data.get("source"), author=data.get("author"),
             plane_from_json=has_plane, surface=surface, scene=data.get("scene"),
+            environment=_environment(data, meta_path),
         ))
     return tuple(out)
 

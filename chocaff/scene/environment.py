@@ -172,6 +172,7 @@ class EnvironmentConfig:
     """Ranges of the per-frame lighting draw (each uniform unless said otherwise)."""
 
     photo_share: float = 0.35  # frames lit by the photo itself (the rest by a matching HDRI)
+    own_share: float = 0.7  # of the HDRI-lit frames of a photo that is a view of a bundled HDRI: lit by that one
     exposure: tuple[float, float] = (1.2, 2.2)  # env mean radiance = this x the photo's mean (log-uniform)
     white_balance: float = 0.7  # 0: the HDRI's own colour, 1: the photo's grey-world colour
     sun_share: tuple[float, float] = (0.5, 0.9)  # of the environment's band-1 light moved into a sun
@@ -309,9 +310,13 @@ class EnvironmentCache:
 
 def draw_environment_lighting(rng: np.random.Generator, *, background_name: str, photo: np.ndarray, pitch_deg: float,
                               scene: str | None, cache: EnvironmentCache,
-                              config: EnvironmentConfig = EnvironmentConfig()) -> FrameLighting:
-    """One frame's light. The draw order is fixed (source, HDRI, yaw, exposure, sun share, extra light), so
-    it depends only on the generator state; every draw is in `params` and so in the manifest."""
+                              config: EnvironmentConfig = EnvironmentConfig(),
+                              own: tuple[str, float] | None = None) -> FrameLighting:
+    """One frame's light. The draw order is fixed (source, HDRI, yaw, exposure, sun share, extra light, own), so
+    it depends only on the generator state; every draw is in `params` and so in the manifest. `own`: the bundled
+    HDRI the photo is a view of and the turn that shows it (a room view's JSON): `own_share` of the HDRI-lit frames
+    are lit by exactly that panorama at that turn -- the light the view was taken in, its window where the photo
+    shows it."""
     from renderers.ibl import dominant_light, irradiance
 
     use_photo = bool(rng.uniform() < config.photo_share)
@@ -322,6 +327,10 @@ def draw_environment_lighting(rng: np.random.Generator, *, background_name: str,
     sun_share = float(rng.uniform(*config.sun_share))
     extra = bool(rng.uniform() < config.extra_light_probability)
     extra_u = rng.uniform(size=4)
+    use_own = bool(rng.uniform() < config.own_share)
+    mine = [h for h in cache.hdris if own is not None and h.name == own[0]]
+    if mine and use_own and not use_photo:
+        pool, pick, yaw = mine, 0, float(own[1])
     if use_photo:
         source, name, file, yaw, rot = "photo", background_name, None, 0.0, np.eye(3)
         sh, _ = cache.map_data(f"photo:{background_name}", lambda: photo_environment(photo))
@@ -355,7 +364,8 @@ def draw_environment_lighting(rng: np.random.Generator, *, background_name: str,
         warm = 0.85 + 0.3 * extra_u[3]  # a little warmer or cooler than white
         col = np.array([warm, 1.0, 2.0 - warm]) * strength * gain
         lights.append(Light(tuple(float(v) for v in -src), tuple(float(v) for v in col), "extra"))
-    params = {"exposure": round(exposure, 6), "sun_share": round(sun_share, 6), "extra_light": extra}
+    params = {"exposure": round(exposure, 6), "sun_share": round(sun_share, 6), "extra_light": extra,
+              "own_view": bool(mine and use_own and not use_photo)}
     return FrameLighting(source, name, file, yaw, tuple(tuple(float(v) for v in row) for row in rot),
                          tuple(float(g) for g in gain), tuple(lights), params)
 

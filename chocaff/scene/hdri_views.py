@@ -178,6 +178,10 @@ def view_json(spec: ViewSpec, k: Intrinsics, sha256: str) -> dict:
             "estimated": False,
         },
         "horizon_row": round(horizon, 2),
+        # the panorama this view shows, as bundled in backgrounds/hdri/, and the turn that shows it: frames lit
+        # by it get the very light the view was taken in (chocaff.scene.environment.draw_environment_lighting)
+        "environment": {"hdri": f"{'blender' if spec.collection == 'bpy' else 'pmndrs'}-{spec.hdri}",
+                        "yaw_deg": spec.yaw_deg},
         "metric_scale": {"px_per_m_at_1m": round(k.fy, 3)},
     }
 
