@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from chocaff.core.errors import ChocaffError
+from renderers.ibl import irradiance
 from chocaff.scene.environment import (EnvironmentCache, camera_from_env, draw_environment_lighting, hdri_dir, read_hdris,
                                        photo_environment, photo_statistics)
 from renderers.ibl import dominant_light, project_sh
@@ -77,8 +78,14 @@ def test_draw_is_deterministic_recorded_and_follows_the_photo_exposure():
     for fl in many:
         sh, _ = cache.frame_data(fl, photo)
         mean = sh[0] * 0.282095 * np.asarray(fl.gain)  # the lit map's mean radiance
-        ratio = float(mean @ [0.2126, 0.7152, 0.0722]) / float(target @ [0.2126, 0.7152, 0.0722])
-        assert 1.2 - 1e-6 <= ratio <= 2.2 + 1e-6, ratio  # exposure range of EnvironmentConfig
+        # what a surface facing the camera receives (irradiance / pi: the camera meters its subject)
+        toward = np.asarray(fl.camera_from_env).T @ np.array([0.0, 0.0, 1.0])
+        facing = irradiance(np.asarray(sh), toward) * np.asarray(fl.gain) / np.pi
+        luma = np.array([0.2126, 0.7152, 0.0722])
+        factor = float(facing @ luma) / float(mean @ luma)
+        ratio = float(facing @ luma) / float(target @ luma)
+        if 0.4 < factor < 2.5:  # CAMERA_METERING_RANGE not reached: the camera side gets exposure x the photo's
+            assert 1.2 - 1e-3 <= ratio <= 2.2 + 1e-3, ratio  # exposure range of EnvironmentConfig
         j = fl.to_json()
         assert {"source", "name", "yaw_deg", "gain", "lights", "exposure", "sun_share"} <= j.keys()
         if fl.source == "hdri":

@@ -308,6 +308,10 @@ class EnvironmentCache:
                    atlas_key=key)
 
 
+#: The camera-side irradiance the exposure is metered on, as a factor of the map's mean radiance, is kept in this range.
+CAMERA_METERING_RANGE = (0.4, 2.5)
+
+
 def draw_environment_lighting(rng: np.random.Generator, *, background_name: str, photo: np.ndarray, pitch_deg: float,
                               scene: str | None, cache: EnvironmentCache,
                               config: EnvironmentConfig = EnvironmentConfig(),
@@ -339,11 +343,18 @@ def draw_environment_lighting(rng: np.random.Generator, *, background_name: str,
         source, name, file = "hdri", h.name, str(h.file)
         rot = camera_from_env(pitch_deg, yaw)
         sh, _ = cache.frame_data(FrameLighting("hdri", h.name, file, yaw, (), (1, 1, 1)), None)
-    # exposure and white balance: the map's mean radiance (its SH DC term) becomes exposure x the photo's
+    # exposure and white balance: the light a surface facing the camera receives (irradiance / pi, as the camera
+    # meters its subject) becomes exposure x the photo's mean; the colour of the map's mean radiance (its SH DC
+    # term) is turned to the photo's. Why the camera side: a room lit from behind the camera lights what is held
+    # towards it, a window in view backlights it; metering the map's mean alone left held objects' brightness
+    # unrelated to the photo's (CAMERA_METERING_RANGE keeps a map dark behind the camera from blowing it up).
     target = photo_statistics(photo)
     mean = np.maximum(np.asarray(sh)[0] * 0.282095, 1e-9)
-    t_lum, m_lum = max(float(target @ LUMA), 1e-6), float(mean @ LUMA)
-    tint = (target / t_lum) / np.maximum(mean / m_lum, 1e-6)
+    facing = irradiance(np.asarray(sh), rot.T @ np.array([0.0, 0.0, 1.0])) / math.pi
+    lo, hi = CAMERA_METERING_RANGE
+    metered = float(mean @ LUMA) * float(np.clip(float(facing @ LUMA) / max(float(mean @ LUMA), 1e-9), lo, hi))
+    t_lum, m_lum = max(float(target @ LUMA), 1e-6), metered
+    tint = (target / t_lum) / np.maximum(mean / float(mean @ LUMA), 1e-6)
     wb = 1.0 if use_photo else config.white_balance
     gain = exposure * (t_lum / m_lum) * np.power(np.maximum(tint, 1e-3), wb if not use_photo else 0.0)
     lights: list[Light] = []
