@@ -141,7 +141,7 @@ def grain_stats(out: Path) -> dict:
 
 
 def light_stats(out: Path, backgrounds: dict) -> dict:
-    arm_l, photo_l, arm_r, photo_r = [], [], [], []
+    arm_l, photo_l, arm_r, photo_r, raw_l = [], [], [], [], []
     for r in records(out):
         skin = r["extra"].get("skin")
         if r["grasp_id"] is None or not skin or skin.get("sleeve") or r["extra"].get("second_hand"):
@@ -150,7 +150,9 @@ def light_stats(out: Path, backgrounds: dict) -> dict:
         if arm.sum() < 100:
             continue
         rgb = read(out, r, "rgb")
-        lit = srgb_to_linear(rgb[arm] / 255.0).mean(axis=0) / np.maximum(srgb_to_linear(np.array(skin["tone_srgb"])), 1e-4)
+        raw = srgb_to_linear(rgb[arm] / 255.0).mean(axis=0)
+        lit = raw / np.maximum(srgb_to_linear(np.array(skin["tone_srgb"])), 1e-4)
+        raw_l.append(float(raw @ LUMA))
         photo = srgb_to_linear(backgrounds[r["background"]].read().reshape(-1, 3) / 255.0).mean(axis=0)
         arm_l.append(float(lit @ LUMA))
         photo_l.append(float(photo @ LUMA))
@@ -159,7 +161,9 @@ def light_stats(out: Path, backgrounds: dict) -> dict:
     if len(arm_l) < 3:
         return {"frames": len(arm_l)}
     return {"frames": len(arm_l), "luminance_correlation": round(float(np.corrcoef(arm_l, photo_l)[0, 1]), 3),
-            "red_share_correlation": round(float(np.corrcoef(arm_r, photo_r)[0, 1]), 3)}
+            "red_share_correlation": round(float(np.corrcoef(arm_r, photo_r)[0, 1]), 3),
+            # diagnosis: the arm's own luminance, not divided by its tone (dark tones make the ratio noisy)
+            "arm_luminance_correlation_undivided": round(float(np.corrcoef(raw_l, photo_l)[0, 1]), 3)}
 
 
 def shadow_stats(a: Path, b: Path) -> dict:
