@@ -99,7 +99,9 @@ class FrameDescriber:
 
         camera = None if look.camera == CameraEffects.off() else draw_camera(streams["camera"], look.camera)
         footprint = contact = None
-        if grasp is None and look.shadows and bg.plane_from_json:  # standing on a known plane: a contact shadow
+        # standing on a known plane under the flat light: the footprint's contact shadow (an environment's light
+        # casts its own: chocaff.scene.shadows.plane_occlusion, drawn by the backends)
+        if grasp is None and look.shadows and bg.plane_from_json and look.light == "flat":
             footprint = _footprint_uv(geom, meshes[0].camera_from_mesh, cfg.intrinsics)
             contact = float(streams["shadow"].uniform(0.3, 0.55))
         randomisation = draw_randomisation(streams["colour"]) if cfg.randomise else None
