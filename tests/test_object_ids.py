@@ -178,7 +178,7 @@ def test_render_numbers_held_containers_without_ids(tmp_path, label):
     (cached,) = folder.iterdir()
     assert cached.name.endswith("-id1001")
     stamp = (cached / "grasp_datastructure.json").stat().st_mtime_ns
-    again = run_new_full(replace(cfg, out=tmp_path / "again"))
+    again = run_new_full(cfg, RunOptions(out=tmp_path / "again", workers=1, progress=False, contact_sheet=False))
     assert again.inputs.assigned_ids == {"cup.usdc": 1001}
     assert (cached / "grasp_datastructure.json").stat().st_mtime_ns == stamp
     for mine, theirs in zip(run.result.records, again.result.records):
