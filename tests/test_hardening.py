@@ -38,6 +38,8 @@ from chocaff.runner.journal import JOURNAL_DIR, iter_journal
 from chocaff.runner.records import FrameOutcome
 from runner_jobs import NoiseJob, names, tree_hashes
 
+PHOTOS = Path(__file__).parent / "data" / "backgrounds"  # test photos with their own tables (not the default set)
+
 TESTS = Path(__file__).resolve().parent
 
 
@@ -241,8 +243,6 @@ sys.path.insert(0, {tests!r})
 from runner_jobs import NoiseJob, names
 from chocaff.dataset.manifest import write_dataset_card, write_split_manifests
 from chocaff.runner.driver import run_frames
-
-PHOTOS = Path(__file__).parent / "data" / "backgrounds"  # test photos with their own tables (not the default set)
 
 if __name__ == "__main__":
     out = sys.argv[1]
@@ -574,6 +574,6 @@ def test_check_verifies_the_choc_root_and_reports_extra_files(tmp_path: Path) ->
     assert (str(depth[0]), "sha256 differs from files.sha256") in errors
     assert (str(stray), "extra file: no manifest row or hash list names it") in errors
     # and a resumed render of the same command puts the root back
-    run_new_full(replace(cfg))
+    run_new_full(cfg, RunOptions(out=out, workers=1, progress=False, contact_sheet=False))
     stray.unlink()
     assert check_dataset(out).ok
