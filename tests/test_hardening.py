@@ -545,8 +545,6 @@ def test_quick_face_count_matches_trimesh(tmp_path: Path, fmt: str) -> None:
 
 
 def test_check_verifies_the_choc_root_and_reports_extra_files(tmp_path: Path) -> None:
-    from dataclasses import replace
-
     from chocaff.dataset.check import check_dataset
     from chocaff.render.config import RenderConfig, RunOptions
     from chocaff.render.new import run_new_full
