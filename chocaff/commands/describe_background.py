@@ -20,7 +20,7 @@ def register(app: typer.Typer) -> None:
         rows: str = typer.Option("0.5,1.0", "--rows", help="TOP,BOTTOM: fractions of the image height where the "
                                  "surface shows (table-top objects stand there)."),
         surface: str = typer.Option("photo", "--surface", help="photo (the photo shows the surface) or virtual "
-                                    "(it shows none; renders lay a tablecloth on the plane)."),
+                                    "(it shows none; renders lay a table on the plane)."),
         cube: float = typer.Option(0.1, "--cube", help="Edge (metres) of the cube drawn on the plane in the preview."),
         preview: Optional[Path] = typer.Option(None, "--preview", "-p", help="Write the photo with the plane's "
                                                "grid (10 cm squares), horizon and a cube standing on it."),

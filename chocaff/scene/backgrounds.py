@@ -54,7 +54,7 @@ class Background:
     author: str | None = None
     plane_from_json: bool = False  # False: the support plane is the documented default
     #: "photo": the photo shows the support surface within `support_rows`; "virtual": it shows none (a room
-    #: seen from table-to-chest height) and every frame lays a tablecloth on the plane (chocaff.scene.distractors)
+    #: seen from table-to-chest height) and every frame lays a table on the plane (chocaff.scene.tables)
     surface: str = "photo"
     scene: str | None = None  # "indoor" | "outdoor", as the JSON says
     #: the bundled HDRI the photo is a view of and the turn that shows it (JSON "environment": {"hdri", "yaw_deg"})
