@@ -7,7 +7,7 @@ panorama is a photo whose camera is known exactly: its pitch is the one we
 render with, its horizon row follows from it, and the CHOC intrinsics are the
 dataset's. What a panorama does not say is how high above a table the camera
 is; the JSON records a chosen support plane (a virtual table at table-to-chest
-height below the camera, `estimated: false` because the frame's tablecloth is
+height below the camera, `estimated: false` because the frame's table is
 drawn on exactly that plane) and the capture height of the panorama itself.
 
 The panoramas are small (1024x512 and 512x256), so the views are soft, like a
