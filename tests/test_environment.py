@@ -126,8 +126,8 @@ def test_a_room_view_is_lit_by_its_own_panorama_at_the_turn_that_shows_it():
     u = (np.arctan2(e[..., 0], -e[..., 2]) / (2 * math.pi) + 0.5) * w - 0.5
     v = np.arccos(np.clip(e[..., 1], -1, 1)) / math.pi * h - 0.5
     seen = cv2.remap(pano, u.astype(np.float32) % w, v.astype(np.float32), cv2.INTER_LINEAR)
-    grey = lambda x: np.log(x @ np.array([0.2126, 0.7152, 0.0722]) + 1e-3).ravel()  # noqa: E731
-    assert np.corrcoef(grey(seen), grey(photo / 255.0))[0, 1] > 0.9
+    luma = np.array([0.2126, 0.7152, 0.0722])
+    assert np.corrcoef(np.log(seen @ luma + 1e-3).ravel(), np.log(photo / 255.0 @ luma + 1e-3).ravel())[0, 1] > 0.9
     # without the own view the draws are those of before (no other draw moved)
     plain = draw_environment_lighting(np.random.default_rng(3), background_name=bg.name, photo=photo,
                                       pitch_deg=bg.camera_pitch_deg, scene=bg.scene, cache=cache)

@@ -152,7 +152,7 @@ class RasterBackend:
         if got is None:
             try:
                 got = np.asarray(item.mesh.convex_hull.vertices, np.float64)
-            except Exception:  # a degenerate mesh: its vertices
+            except (ValueError, RuntimeError):  # a degenerate mesh (Qhull's error is a RuntimeError): its vertices
                 got = np.asarray(item.mesh.vertices, np.float64)
             self._hulls[item.key] = got
         m = np.asarray(item.camera_from_mesh, np.float64)

@@ -332,9 +332,10 @@ def draw_environment_lighting(rng: np.random.Generator, *, background_name: str,
     extra = bool(rng.uniform() < config.extra_light_probability)
     extra_u = rng.uniform(size=4)
     use_own = bool(rng.uniform() < config.own_share)
-    mine = [h for h in cache.hdris if own is not None and h.name == own[0]]
+    own_name, own_yaw = own if own is not None else (None, 0.0)
+    mine = [h for h in cache.hdris if h.name == own_name]
     if mine and use_own and not use_photo:
-        pool, pick, yaw = mine, 0, float(own[1])
+        pool, pick, yaw = mine, 0, float(own_yaw)
     if use_photo:
         source, name, file, yaw, rot = "photo", background_name, None, 0.0, np.eye(3)
         sh, _ = cache.map_data(f"photo:{background_name}", lambda: photo_environment(photo))

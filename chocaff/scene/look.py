@@ -6,8 +6,8 @@ Why one module: the order matters and is easy to get wrong. An RGB backend (`cho
 surface, the photo bent by glass). Then, the same for every backend: the camera blurs the rendered layer
 (defocus, motion) before it is composited; each rendered part's grain is matched to what surrounds it
 (softened where it is more detailed, noise where it is cleaner: `chocaff.scene.camera_effects.match_grain`),
-measured after what happens to the whole frame -- the photometric randomisation, then vignetting and JPEG. Every draw comes from the frame's description
-(`chocaff.scene.frame`); labels never pass through here. `Look(light="flat", shadows=False,
+measured after what happens to the whole frame -- the photometric randomisation, then vignetting and JPEG.
+Every draw comes from the frame's description (`chocaff.scene.frame`); labels never pass through here. `Look(light="flat", shadows=False,
 camera=CameraEffects.off())` is the path before environments (the benchmarks' baseline).
 """
 

@@ -23,12 +23,16 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import cv2
 import numpy as np
 
 from chocaff.core.camera import Intrinsics
 from chocaff.core.colour import LUMA, linear_to_srgb, srgb_to_linear
+
+if TYPE_CHECKING:
+    from chocaff.scene.distractors import TableclothDraw
 
 #: Table materials and their shares of frames (strong patterns only through `pattern_share`).
 TABLE_KINDS = ("wood", "laminate", "stone", "glass", "cloth", "patterned_cloth")
@@ -81,7 +85,7 @@ class TableDraw:
     mat: tuple[float, float, float, float, float] | None  # place mat: right, forward, half width, half depth, turn
     mat_colour: tuple[float, float, float] | None
     seed: int
-    cloth: object | None = None  # chocaff.scene.distractors.TableclothDraw of a strong-pattern table
+    cloth: "TableclothDraw | None" = None  # the strong-pattern cloth of a "pattern" table
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -101,9 +105,9 @@ def draw_table(rng: np.random.Generator, pattern_share: float = 0.0) -> TableDra
     u = rng.uniform(size=16)
     kind = TABLE_KINDS[int(np.searchsorted(np.cumsum(KIND_WEIGHTS) / sum(KIND_WEIGHTS), u[0], side="right"))]
     palette = PALETTES[kind]
-    colours = palette[int(u[1] * len(palette)) % len(palette)]
     shade = 0.9 + 0.2 * u[2]  # the same finish a little lighter or darker
-    colours = tuple(tuple(float(np.clip(c * shade, 0.0, 1.0)) for c in col) for col in colours)
+    colours = tuple(_rgb(np.clip(np.asarray(col) * shade, 0.0, 1.0))
+                    for col in palette[int(u[1] * len(palette)) % len(palette)])
     lo, hi = TILE_M[kind]
     r0, r1 = ROUGHNESS[kind]
     mat = None
@@ -125,6 +129,10 @@ def draw_table(rng: np.random.Generator, pattern_share: float = 0.0) -> TableDra
         transmission=float(rng.uniform(*GLASS_TRANSMISSION)), mat=mat, mat_colour=mat_colour, seed=seed,
         cloth=cloth if strong else None)
     return table
+
+
+def _rgb(c) -> tuple[float, float, float]:
+    return float(c[0]), float(c[1]), float(c[2])
 
 
 # --------------------------------------------------------------------------- textures
@@ -195,6 +203,7 @@ def table_texture(draw: TableDraw, size: int = TEXTURE_SIZE) -> np.ndarray:
         from chocaff.scene.distractors import cloth_texture
 
         cloth = draw.cloth
+        assert cloth is not None, "a pattern table carries its cloth draw"
         return srgb_to_linear(cloth_texture(cloth.pattern, cloth.seed, cloth.colours, size // 2) / 255.0)
     mix, shade = _layers(draw.kind, draw.seed % VARIANTS, size)
     c0, c1 = (srgb_to_linear(np.asarray(c, np.float32)) for c in draw.colours[:2])
@@ -401,6 +410,7 @@ def _front_face(k: Intrinsics, camera_height_m: float, pitch_deg: float, draw: T
 
 def _place_mat(albedo: np.ndarray, draw: TableDraw, x: np.ndarray, y: np.ndarray, px_m: np.ndarray) -> np.ndarray:
     """A woven place mat (a rounded rectangle) over the table's albedo."""
+    assert draw.mat is not None and draw.mat_colour is not None
     mr, mf, hw, hd, turn = draw.mat
     a = math.radians(turn)
     lx = math.cos(a) * (x - mr) + math.sin(a) * (y - mf)
