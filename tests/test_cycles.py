@@ -31,6 +31,8 @@ from chocaff.scene.materials import skin_surface, surface_of
 from renderers.cycles.client import CyclesWorker, find_blender_python
 from renderers.errors import RendererError
 
+PHOTOS = Path(__file__).parent / "data" / "backgrounds"  # test photos with their own tables (not the default set)
+
 BLENDER = find_blender_python()
 needs_blender = pytest.mark.skipif(
     BLENDER is None and os.environ.get("CI") != "true",
@@ -49,7 +51,7 @@ FRAMES = 4
 
 
 def _config(renderer: str, **kw) -> RenderConfig:
-    return RenderConfig(intrinsics=SMALL, object_ids=(BOX, GLASS), background_names=BACKGROUNDS, frames_per_pair=1,
+    return RenderConfig(intrinsics=SMALL, object_ids=(BOX, GLASS), backgrounds=PHOTOS, background_names=BACKGROUNDS, frames_per_pair=1,
                         table_top_fraction=0.25, renderer=renderer, cycles=CyclesOptions(samples=4, denoise=False),
                         **kw)
 
@@ -92,6 +94,28 @@ def test_layers_keep_untouched_photo_bytes_and_darken_in_linear_light():
     rgba[1, 3] = (0.1079, 0.1079, 0.1079, 0.5)
     layer, _ = layers_from_passes({"rgba": rgba, "catcher": catcher}, photo)
     assert tuple(layer[2, 3]) == (128, 128, 128, 255) and tuple(layer[1, 3]) == (128, 128, 128, 128)
+
+
+def test_the_catcher_acts_only_where_the_support_surface_shows_and_only_with_a_plane_json():
+    """A table painted on a virtual plane limits Cycles' catcher to its top (as the raster path's shadows); a
+    background whose JSON gives no support plane gets no catcher at all (no shadow where no plane is known)."""
+    import dataclasses
+
+    from chocaff.render.cycles import scene_spec
+    from chocaff.scene.environment import EnvironmentCache
+    from chocaff.scene.lighting import draw_flat_lighting
+    from chocaff.scene.materials import SurfaceCache
+
+    photo = np.full((4, 6, 3), 255, np.uint8)
+    rgba = np.zeros((4, 6, 4), np.float32)
+    cover = np.zeros((4, 6), np.float32)
+    cover[:, 3:] = 1.0
+    _, under = layers_from_passes({"rgba": rgba, "catcher": np.full((4, 6, 3), 0.5, np.float32)}, photo, cover)
+    assert np.all(under[:, :3] == 255) and np.all(under[1:, 4:] == 188)  # half the linear light on the table only
+    frame = dataclasses.replace(_frame([], draw_flat_lighting(np.random.default_rng(0))), shadows=True)
+    assert "support_plane" not in scene_spec(frame, CyclesOptions(), 1, SurfaceCache(), EnvironmentCache())[0]
+    known = dataclasses.replace(frame, background=type("Known", (_Plane,), {"plane_from_json": True})())
+    assert "support_plane" in scene_spec(known, CyclesOptions(), 1, SurfaceCache(), EnvironmentCache())[0]
 
 
 def test_principled_mapping_glass_skin_and_texture():
@@ -380,7 +404,7 @@ def test_raster_and_cycles_give_the_object_and_arm_the_same_light(tmp_path):
 
     look = Look.from_options("environment", True, "none")
     cfg = RenderConfig(intrinsics=CHOC_INTRINSICS.with_size(160, 120), object_ids=AGREE_OBJECTS,
-                       background_names=AGREE_BACKGROUNDS, frames_per_pair=1, table_top_fraction=0.0,
+                       backgrounds=PHOTOS, background_names=AGREE_BACKGROUNDS, frames_per_pair=1, table_top_fraction=0.0,
                        randomise=False, look=look, renderer="hybrid", cycles=CyclesOptions(samples=16, denoise=True))
     inputs = resolve_inputs(cfg)
     job = NewFrameJob(cfg, tmp_path, inputs, cycles_threads=2)

@@ -25,6 +25,8 @@ from chocaff.render.new import run_new_full
 from chocaff.scene.camera_effects import CameraEffects
 from chocaff.scene.look import Look, compose
 
+PHOTOS = Path(__file__).parent / "data" / "backgrounds"  # test photos with their own tables (not the default set)
+
 SMALL = CHOC_INTRINSICS.with_size(320, 240)
 ALWAYS = CameraEffects(defocus_probability=1.0, motion_probability=1.0, jpeg_probability=1.0)
 #: A photo with its own table (plane shadows from its JSON) and two room views (tablecloth and clutter).
@@ -35,7 +37,7 @@ PLAIN = Look.from_options("environment", True, "none")
 
 
 def _config(**kw) -> RenderConfig:
-    base = dict(intrinsics=SMALL, object_ids=OBJECTS, background_names=BACKGROUNDS, frames_per_pair=2,
+    base = dict(intrinsics=SMALL, object_ids=OBJECTS, backgrounds=PHOTOS, background_names=BACKGROUNDS, frames_per_pair=2,
                 table_top_fraction=0.5, randomise=False, look=PLAIN, seed=4)
     return RenderConfig(**{**base, **kw})
 
@@ -142,5 +144,5 @@ def test_a_run_with_every_effect_and_one_with_none_share_every_label_file(tmp_pa
         e = r["extra"]
         assert e["lighting"]["source"] in ("hdri", "photo") and len(e["lighting"]["gain"]) == 3
         assert e["camera"]["jpeg_quality"] >= 70 and e["camera"]["motion_length_px"] > 0
-        assert "noise_sigma" in e["camera"] and "defocus_sigma_px" in e["camera"]
+        assert e["camera"]["grain"] and "defocus_sigma_px" in e["camera"]  # per rendered part: soften, noise, ratio
         assert "plane_shadow" in e and e["renderer"] == {"backend": "raster"}

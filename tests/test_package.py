@@ -56,7 +56,7 @@ def test_bundled_data_is_complete():
         for rec in (read_usd_info(lib / f"{model.object_id:04d}_{model.name}.usdc")["material"].get("textures") or {}).values():
             assert (lib / rec["file"]).is_file()
     assert len(sorted((lib / "grasps" / "meshes").glob("*.glb"))) == len(read_grasp_table()) >= 288
-    assert len(sorted(assets.backgrounds_dir().glob("*.png"))) >= 8
+    assert len(sorted(assets.backgrounds_dir().glob("*.jpg"))) == 39
     assert {p.name for p in assets.manifests_dir().glob("*.toml")} >= {"choc_aff.toml", "default.toml"}
 
 

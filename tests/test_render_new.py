@@ -22,6 +22,8 @@ from chocaff.render.config import RenderConfig, RunOptions
 from chocaff.render.frame_files import depth_mm
 from chocaff.render.new import run_new_full
 
+PHOTOS = Path(__file__).parent / "data" / "backgrounds"  # test photos with their own tables (not the default set)
+
 OBJECT_IDS = (0, 1, 2, 4)  # box, nonstem, stem, box: training, validation, test_instances, validation
 
 
@@ -62,7 +64,7 @@ def generated(tmp_path_factory):
     root = tmp_path_factory.mktemp("newdata")
     lib, gdir = build_assets(root / "assets")
     cfg = RenderConfig(seed=5, frames_per_pair=2, table_top_fraction=0.25, objects=lib, grasps=gdir,
-                       background_names=("000000.png", "000001.png", "000002.png"),
+                       backgrounds=PHOTOS, background_names=("000000.png", "000001.png", "000002.png"),
                        distractors=False, second_hand=False)  # clutter: tests/test_clutter.py (a CHOC root
     # cannot carry it, so `render --choc` reproduces the labels only where no distractor hides the object)
     run = run_new_full(cfg, RunOptions(out=root / "out", workers=1, progress=False, contact_sheet=True))
@@ -156,11 +158,16 @@ def test_render_choc_on_the_generated_root_reproduces_the_labels(generated, tmp_
     assert not again.result.failures and len(again.result.records) == len(run.result.records)
     for mine, theirs in zip(run.result.records, again.result.records):
         assert (mine.index, mine.split) == (theirs.index, theirs.split)
+        clutter = mine.extra.get("distractors") or mine.extra.get("distractor_containers")
         for kind in ("label", "affordance"):
             a = read_image(out / mine.files[kind], mode="label")
             b = read_image(tmp_path / "aff" / theirs.files[kind], mode="label")
-            assert np.array_equal(a, b), (mine.index, kind)
-        assert theirs.qc_iou is None or theirs.qc_iou == 1.0
+            if not clutter:
+                assert np.array_equal(a, b), (mine.index, kind)
+            else:  # a CHOC root cannot carry clutter: where it hides the object, --choc labels the object
+                diff = a != b
+                assert (a[diff] == 0).all() and np.isin(b[diff], (1, 2)).all(), (mine.index, kind)
+        assert clutter or theirs.qc_iou is None or theirs.qc_iou == 1.0
 
 
 def test_same_seed_same_bytes(generated, tmp_path):
@@ -229,10 +236,10 @@ def test_default_run_from_the_cli_reduced(tmp_path, monkeypatch):
         diff = ours != back
         if not (r.extra.get("distractors") or r.extra.get("distractor_containers")):
             assert not diff.any(), r.index
-            exact += 1
         else:  # a CHOC root cannot carry distractors: where one hides the object, --choc labels the object
             assert (ours[diff] == 0).all() and np.isin(back[diff], (1, 2)).all(), r.index
-    assert exact > 0
+        exact += not diff.any()
+    assert exact > 0  # every default background lays a table with clutter: most of it hides nothing
 
 
 def test_user_backgrounds_without_json(generated, tmp_path):
@@ -253,4 +260,7 @@ def test_user_backgrounds_without_json(generated, tmp_path):
     assert {r.background for r in run.result.records} == {"000000.png", "000001.jpg"}
     card = json.loads((tmp_path / "out" / "dataset.json").read_text())
     assert card["background_info"]["000000.png"]["from_json"] is False
+    # no support plane known: no shadow cast on the photo at all (neither the sun's nor the contact shadow)
+    for r in run.result.records:
+        assert r.extra.get("plane_shadow") is None and r.extra.get("contact_shadow") is None, r.index
     assert read_image(frame_path(tmp_path / "out", "rgb", "000001"), mode="rgb").shape == (480, 640, 3)

@@ -188,7 +188,7 @@ def test_check_verifies_the_choc_root_and_reports_extra_files(tmp_path: Path) ->
     lib, gdir = build_assets(tmp_path / "assets")
     out = tmp_path / "out"
     cfg = RenderConfig(seed=5, frames_per_pair=1, objects=lib, grasps=gdir, limit=2,
-                       background_names=("000000.png", "000001.png"))
+                       backgrounds=TESTS / "data" / "backgrounds", background_names=("000000.png", "000001.png"))
     opts = RunOptions(out=out, workers=1, progress=False, contact_sheet=False)
     run_new_full(cfg, opts)
     listed = (out / HASH_LIST).read_text().splitlines()

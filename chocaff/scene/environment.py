@@ -173,6 +173,7 @@ class EnvironmentConfig:
     """Ranges of the per-frame lighting draw (each uniform unless said otherwise)."""
 
     photo_share: float = 0.35  # frames lit by the photo itself (the rest by a matching HDRI)
+    own_share: float = 0.7  # of the HDRI-lit frames of a photo that is a view of a bundled HDRI: lit by that one
     exposure: tuple[float, float] = (1.2, 2.2)  # env mean radiance = this x the photo's mean (log-uniform)
     white_balance: float = 0.7  # 0: the HDRI's own colour, 1: the photo's grey-world colour
     sun_share: tuple[float, float] = (0.5, 0.9)  # of the environment's band-1 light moved into a sun
@@ -308,11 +309,19 @@ class EnvironmentCache:
                    atlas_key=key)
 
 
+#: The camera-side irradiance the exposure is metered on, as a factor of the map's mean radiance, is kept in this range.
+CAMERA_METERING_RANGE = (0.4, 2.5)
+
+
 def draw_environment_lighting(rng: np.random.Generator, *, background_name: str, photo: np.ndarray, pitch_deg: float,
                               scene: str | None, cache: EnvironmentCache,
-                              config: EnvironmentConfig = EnvironmentConfig()) -> FrameLighting:
-    """One frame's light. The draw order is fixed (source, HDRI, yaw, exposure, sun share, extra light), so
-    it depends only on the generator state; every draw is in `params` and so in the manifest."""
+                              config: EnvironmentConfig = EnvironmentConfig(),
+                              own: tuple[str, float] | None = None) -> FrameLighting:
+    """One frame's light. The draw order is fixed (source, HDRI, yaw, exposure, sun share, extra light, own), so
+    it depends only on the generator state; every draw is in `params` and so in the manifest. `own`: the bundled
+    HDRI the photo is a view of and the turn that shows it (a room view's JSON): `own_share` of the HDRI-lit frames
+    are lit by exactly that panorama at that turn -- the light the view was taken in, its window where the photo
+    shows it."""
     from renderers.ibl import dominant_light, irradiance
 
     use_photo = bool(rng.uniform() < config.photo_share)
@@ -323,6 +332,11 @@ def draw_environment_lighting(rng: np.random.Generator, *, background_name: str,
     sun_share = float(rng.uniform(*config.sun_share))
     extra = bool(rng.uniform() < config.extra_light_probability)
     extra_u = rng.uniform(size=4)
+    use_own = bool(rng.uniform() < config.own_share)
+    own_name, own_yaw = own if own is not None else (None, 0.0)
+    mine = [h for h in cache.hdris if h.name == own_name]
+    if mine and use_own and not use_photo:
+        pool, pick, yaw = mine, 0, float(own_yaw)
     if use_photo:
         source, name, file, yaw, rot = "photo", background_name, None, 0.0, np.eye(3)
         sh, _ = cache.map_data(f"photo:{background_name}", lambda: photo_environment(photo))
@@ -331,11 +345,18 @@ def draw_environment_lighting(rng: np.random.Generator, *, background_name: str,
         source, name, file = "hdri", h.name, str(h.file)
         rot = camera_from_env(pitch_deg, yaw)
         sh, _ = cache.frame_data(FrameLighting("hdri", h.name, file, yaw, (), (1, 1, 1)), None)
-    # exposure and white balance: the map's mean radiance (its SH DC term) becomes exposure x the photo's
+    # exposure and white balance: the light a surface facing the camera receives (irradiance / pi, as the camera
+    # meters its subject) becomes exposure x the photo's mean; the colour of the map's mean radiance (its SH DC
+    # term) is turned to the photo's. Why the camera side: a room lit from behind the camera lights what is held
+    # towards it, a window in view backlights it; metering the map's mean alone left held objects' brightness
+    # unrelated to the photo's (CAMERA_METERING_RANGE keeps a map dark behind the camera from blowing it up).
     target = photo_statistics(photo)
     mean = np.maximum(np.asarray(sh)[0] * 0.282095, 1e-9)
-    t_lum, m_lum = max(float(target @ LUMA), 1e-6), float(mean @ LUMA)
-    tint = (target / t_lum) / np.maximum(mean / m_lum, 1e-6)
+    facing = irradiance(np.asarray(sh), rot.T @ np.array([0.0, 0.0, 1.0])) / math.pi
+    lo, hi = CAMERA_METERING_RANGE
+    metered = float(mean @ LUMA) * float(np.clip(float(facing @ LUMA) / max(float(mean @ LUMA), 1e-9), lo, hi))
+    t_lum, m_lum = max(float(target @ LUMA), 1e-6), metered
+    tint = (target / t_lum) / np.maximum(mean / float(mean @ LUMA), 1e-6)
     wb = 1.0 if use_photo else config.white_balance
     gain = exposure * (t_lum / m_lum) * np.power(np.maximum(tint, 1e-3), wb if not use_photo else 0.0)
     lights: list[Light] = []
@@ -356,7 +377,8 @@ def draw_environment_lighting(rng: np.random.Generator, *, background_name: str,
         warm = 0.85 + 0.3 * extra_u[3]  # a little warmer or cooler than white
         col = np.array([warm, 1.0, 2.0 - warm]) * strength * gain
         lights.append(Light(vec3(-src), vec3(col), "extra"))
-    params = {"exposure": round(exposure, 6), "sun_share": round(sun_share, 6), "extra_light": extra}
+    params = {"exposure": round(exposure, 6), "sun_share": round(sun_share, 6), "extra_light": extra,
+              "own_view": bool(mine and use_own and not use_photo)}
     return FrameLighting(source, name, file, yaw, tuple(vec3(row) for row in rot), vec3(gain), tuple(lights), params)
 
 

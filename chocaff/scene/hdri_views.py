@@ -7,17 +7,20 @@ panorama is a photo whose camera is known exactly: its pitch is the one we
 render with, its horizon row follows from it, and the CHOC intrinsics are the
 dataset's. What a panorama does not say is how high above a table the camera
 is; the JSON records a chosen support plane (a virtual table at table-to-chest
-height below the camera, `estimated: false` because the frame's tablecloth is
+height below the camera, `estimated: false` because the frame's table is
 drawn on exactly that plane) and the capture height of the panorama itself.
 
 The panoramas are small (1024x512 and 512x256), so the views are soft, like a
 photo focused on a hand-held object. Tone mapping: exposure to a mid-grey key
-of 0.18 on the view's log-average luminance, then the ACES filmic curve and
-sRGB encoding.
+of 0.18, metered halfway between the view's and the whole panorama's
+log-average luminance (`EXPOSURE_LOCK`: views differ in brightness as photos
+do), then the ACES filmic curve and sRGB encoding.
 
 Run: ``python -m chocaff.scene.hdri_views backgrounds 9 DIR/bpy DIR/pmndrs``: the 28
-views become the bundled backgrounds 000009.jpg ... 000036.jpg, after the 9 photos
-(needs the OpenEXR package, which chocaff itself does not depend on).
+views become the bundled backgrounds 000009.jpg ... 000036.jpg; ``... --table backgrounds 37 DIR/bpy
+DIR/pmndrs``: the 11 views looking down at the table (`TABLE_VIEWS`), 000037.jpg ... 000047.jpg (needs the
+OpenEXR package, which chocaff itself does not depend on; the folders hold the panoramas under their own
+names, as `backgrounds/hdri/` holds them prefixed blender-/pmndrs-).
 """
 
 from __future__ import annotations
@@ -67,11 +70,34 @@ def equirect_to_perspective(pano: np.ndarray, yaw_deg: float, pitch_deg: float, 
     return cv2.remap(padded, map_x + 2.0, map_y, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
-def tone_map(radiance: np.ndarray, key: float = 0.18) -> np.ndarray:
-    """Linear HDR RGB -> uint8 sRGB: exposure to `key` on the log-average luminance, ACES filmic, sRGB."""
+#: How far a view's exposure is locked to its panorama's (0: metered on the view alone, every view at the same
+#: mean brightness; 1: one exposure per room, a view toward a window as much brighter as it is). Halfway, as a
+#: camera's auto-exposure leaves a dim corner dimmer and a sunny window brighter: the views differ in brightness
+#: as photos do, and the frames' light (matched to each photo) follows them.
+EXPOSURE_LOCK = 0.5
+
+
+def log_average(radiance: np.ndarray, weights: np.ndarray | None = None) -> float:
+    """The (weighted) log-average luminance of linear RGB (negative and non-finite values read as 0)."""
     rad = np.clip(np.nan_to_num(np.asarray(radiance, dtype=np.float64), nan=0.0, posinf=0.0), 0.0, None)
-    lum = rad @ np.array([0.2126, 0.7152, 0.0722])
-    x = rad * (key / float(np.exp(np.mean(np.log(lum + 1e-4)))))
+    log = np.log(rad @ np.array([0.2126, 0.7152, 0.0722]) + 1e-4)
+    if weights is None:
+        return float(np.exp(log.mean()))
+    w = np.broadcast_to(weights, log.shape)
+    return float(np.exp((log * w).sum() / w.sum()))
+
+
+def panorama_log_average(pano: np.ndarray) -> float:
+    """The log-average luminance of a whole equirectangular panorama (each pixel by its solid angle)."""
+    rows = np.cos((np.arange(pano.shape[0]) + 0.5) / pano.shape[0] * math.pi - math.pi / 2)[:, None]
+    return log_average(pano, rows)
+
+
+def tone_map(radiance: np.ndarray, key: float = 0.18, reference: float | None = None) -> np.ndarray:
+    """Linear HDR RGB -> uint8 sRGB: exposure to `key` on the log-average luminance (or on `reference`), ACES
+    filmic, sRGB."""
+    rad = np.clip(np.nan_to_num(np.asarray(radiance, dtype=np.float64), nan=0.0, posinf=0.0), 0.0, None)
+    x = rad * (key / (log_average(rad) if reference is None else reference))
     aces = np.clip((x * (2.51 * x + 0.03)) / (x * (2.43 * x + 0.59) + 0.14), 0.0, 1.0)
     srgb = np.where(aces <= 0.0031308, 12.92 * aces, 1.055 * np.power(aces, 1 / 2.4) - 0.055)
     return np.clip(np.rint(srgb * 255.0), 0, 255).astype(np.uint8)
@@ -113,6 +139,23 @@ VIEWS: tuple[ViewSpec, ...] = (
     )),
 )
 
+#: Views that look down at the table as CHOC's camera does (28-36 degrees down, 0.4-0.55 m above the top): the
+#: table fills most of the frame, the room shows beyond its far edge. 000037.jpg ... in this order.
+TABLE_VIEWS: tuple[ViewSpec, ...] = tuple(
+    ViewSpec(n, yaw, pitch, h, scene, BPY.get(n, n), c) for n, c, yaw, pitch, h, scene in (
+        ("interior", "bpy", 60.0, 32.0, 0.45, "indoor"),
+        ("interior", "bpy", 220.0, 30.0, 0.5, "indoor"),
+        ("apartment", "pmndrs", 90.0, 32.0, 0.45, "indoor"),
+        ("apartment", "pmndrs", 270.0, 30.0, 0.5, "indoor"),
+        ("hall", "pmndrs", 240.0, 28.0, 0.55, "indoor"),
+        ("lab", "pmndrs", 120.0, 34.0, 0.45, "indoor"),
+        ("lobby", "pmndrs", 270.0, 30.0, 0.5, "indoor"),
+        ("workshop", "pmndrs", 100.0, 36.0, 0.4, "indoor"),
+        ("warehouse", "pmndrs", 270.0, 30.0, 0.55, "indoor"),
+        ("courtyard", "bpy", 180.0, 32.0, 0.45, "outdoor"),
+        ("park", "pmndrs", 180.0, 30.0, 0.5, "outdoor"),
+    ))
+
 
 def view_json(spec: ViewSpec, k: Intrinsics, sha256: str) -> dict:
     """The background JSON of one view: provenance, licence and the placement geometry."""
@@ -135,12 +178,17 @@ def view_json(spec: ViewSpec, k: Intrinsics, sha256: str) -> dict:
             "estimated": False,
         },
         "horizon_row": round(horizon, 2),
+        # the panorama this view shows, as bundled in backgrounds/hdri/, and the turn that shows it: frames lit
+        # by it get the very light the view was taken in (chocaff.scene.environment.draw_environment_lighting)
+        "environment": {"hdri": f"{'blender' if spec.collection == 'bpy' else 'pmndrs'}-{spec.hdri}",
+                        "yaw_deg": spec.yaw_deg},
         "metric_scale": {"px_per_m_at_1m": round(k.fy, 3)},
     }
 
 
 def main(argv: list[str] | None = None) -> None:  # pragma: no cover - a maintainer's one-off
-    """OUT_DIR FIRST_INDEX DIR... : write views as OUT_DIR/<6-digit index>.jpg + .json, in VIEWS order."""
+    """[--table] OUT_DIR FIRST_INDEX DIR... : write views as OUT_DIR/<6-digit index>.jpg + .json, in VIEWS order
+    (TABLE_VIEWS with --table)."""
     import hashlib
     import io
     import sys
@@ -151,12 +199,17 @@ def main(argv: list[str] | None = None) -> None:  # pragma: no cover - a maintai
     from chocaff.core.atomic import write_bytes, write_json
     from PIL import Image
 
-    args = sys.argv[1:] if argv is None else argv
+    args = list(sys.argv[1:] if argv is None else argv)
+    views = VIEWS
+    if args and args[0] == "--table":
+        views, args = TABLE_VIEWS, args[1:]
     out, first, dirs = Path(args[0]), int(args[1]), [Path(a) for a in args[2:]]
-    for i, spec in enumerate(VIEWS, start=first):
+    for i, spec in enumerate(views, start=first):
         src = next(d / f"{spec.hdri}.exr" for d in dirs if d.name == spec.collection)
         pano = np.asarray(OpenEXR.File(str(src)).channels()["RGB"].pixels, dtype=np.float32)
-        img = tone_map(equirect_to_perspective(pano, spec.yaw_deg, spec.pitch_deg, CHOC_INTRINSICS))
+        view = equirect_to_perspective(pano, spec.yaw_deg, spec.pitch_deg, CHOC_INTRINSICS)
+        metered = log_average(view) ** (1.0 - EXPOSURE_LOCK) * panorama_log_average(pano) ** EXPOSURE_LOCK
+        img = tone_map(view, reference=metered)
         buf = io.BytesIO()
         Image.fromarray(img).save(buf, format="JPEG", quality=90, optimize=True)  # soft views: JPEG is 5x smaller
         write_bytes(out / f"{i:06d}.jpg", buf.getvalue())
