@@ -16,6 +16,9 @@ from chocaff.core.classes import GRASP_TYPES
 from chocaff.hands import contact
 from chocaff.hands import grasps as grasp_meshes
 from hand_held_shapes import bottle, dish
+from pathlib import Path
+
+PHOTOS = Path(__file__).parent / "data" / "backgrounds"  # test photos with their own tables (not the default set)
 
 PROTOCOL = """
 name = "held"
@@ -59,7 +62,7 @@ def test_dish_and_bottle_get_hand_held_frames(tmp_path):
         assert res.exit_code == 0, res.output
     (tmp_path / "p.toml").write_text(PROTOCOL)
     cfg = RenderConfig(objects=objs, protocol=str(tmp_path / "p.toml"), frames_per_pair=2, table_top_fraction=0.0,
-                       background_names=("000000.png",), intrinsics=CHOC_INTRINSICS.with_size(128, 96),
+                       backgrounds=PHOTOS, background_names=("000000.png",), intrinsics=CHOC_INTRINSICS.with_size(128, 96),
                        tablecloth=False, distractors=False, second_hand=False)
     run = run_new_full(cfg, RunOptions(out=tmp_path / "out", workers=1, progress=False, contact_sheet=False))
     assert not run.result.failures

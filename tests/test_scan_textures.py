@@ -23,6 +23,8 @@ from chocaff.cli import app
 from chocaff.core.images import sha256_file
 from renderers.cycles.client import find_blender_python
 
+PHOTOS = Path(__file__).parent / "data" / "backgrounds"  # test photos with their own tables (not the default set)
+
 RED, BLUE = (200, 20, 15), (20, 30, 210)
 needs_blender = pytest.mark.skipif(
     find_blender_python() is None and os.environ.get("CI") != "true",
@@ -192,7 +194,7 @@ def test_render_objects_draws_a_scan_texture_in_the_frames(tmp_path, renderer):
     from chocaff.scene.look import Look
 
     usd = _box_usd(tmp_path)
-    cfg = RenderConfig(objects=usd.parent, frames_per_pair=1, table_top_fraction=1.0, background_names=("000000.png",),
+    cfg = RenderConfig(objects=usd.parent, frames_per_pair=1, table_top_fraction=1.0, backgrounds=PHOTOS, background_names=("000000.png",),
                        intrinsics=CHOC_INTRINSICS.with_size(160, 120), randomise=False, tablecloth=False,
                        distractors=False, second_hand=False, protocol=str(_protocol(tmp_path)),
                        look=Look(camera=Look().camera.off()), renderer=renderer,
@@ -221,7 +223,7 @@ def _scan_config(tmp_path: Path, usd: Path, **kw):
     from chocaff.render.config import RenderConfig
     from chocaff.scene.look import Look
 
-    return RenderConfig(objects=usd.parent, frames_per_pair=1, table_top_fraction=1.0, background_names=("000000.png",),
+    return RenderConfig(objects=usd.parent, frames_per_pair=1, table_top_fraction=1.0, backgrounds=PHOTOS, background_names=("000000.png",),
                         intrinsics=CHOC_INTRINSICS.with_size(96, 72), randomise=False, tablecloth=False,
                         distractors=False, second_hand=False, protocol=str(_protocol(tmp_path)),
                         look=Look(camera=Look().camera.off()), **kw)
