@@ -16,7 +16,9 @@ same backgrounds copied without their JSON (no support plane). The measures, com
   Median ratio over the frames and the share within a factor 1.5; split by frames with and without a cloth/table.
 - light: hand-held frames whose arm is bare skin (no sleeve, no second arm): the arm's mean linear colour divided
   by its drawn skin tone (`extra.skin.tone_srgb`), against the bare photo's mean linear colour: correlation over
-  frames of the luminances, and of the red shares r / (r + g + b).
+  frames of the luminances, and of the red shares r / (r + g + b). Beside it, two diagnoses: the undivided arm
+  luminance, and the luminance correlation with the tone's fitted share taken out (logs), since a shaded arm's
+  brightness grows slower than its tone (the sheen does not scale with it).
 - shadows (A/B): table-top frames: the mean luminance of the ring 3-15 px around the standing object, the part of it
   at or below the object's centre row (below and around), outside every rendered pixel, with shadows over without.
   A frame is shadowed when it is darker by 7% or more; the share over table-top frames. Over the photos without a
@@ -141,7 +143,7 @@ def grain_stats(out: Path) -> dict:
 
 
 def light_stats(out: Path, backgrounds: dict) -> dict:
-    arm_l, photo_l, arm_r, photo_r, raw_l = [], [], [], [], []
+    arm_l, photo_l, arm_r, photo_r, raw_l, tone_l = [], [], [], [], [], []
     for r in records(out):
         skin = r["extra"].get("skin")
         if r["grasp_id"] is None or not skin or skin.get("sleeve") or r["extra"].get("second_hand"):
@@ -153,6 +155,7 @@ def light_stats(out: Path, backgrounds: dict) -> dict:
         raw = srgb_to_linear(rgb[arm] / 255.0).mean(axis=0)
         lit = raw / np.maximum(srgb_to_linear(np.array(skin["tone_srgb"])), 1e-4)
         raw_l.append(float(raw @ LUMA))
+        tone_l.append(float(srgb_to_linear(np.array(skin["tone_srgb"])) @ LUMA))
         photo = srgb_to_linear(backgrounds[r["background"]].read().reshape(-1, 3) / 255.0).mean(axis=0)
         arm_l.append(float(lit @ LUMA))
         photo_l.append(float(photo @ LUMA))
@@ -163,7 +166,23 @@ def light_stats(out: Path, backgrounds: dict) -> dict:
     return {"frames": len(arm_l), "luminance_correlation": round(float(np.corrcoef(arm_l, photo_l)[0, 1]), 3),
             "red_share_correlation": round(float(np.corrcoef(arm_r, photo_r)[0, 1]), 3),
             # diagnosis: the arm's own luminance, not divided by its tone (dark tones make the ratio noisy)
-            "arm_luminance_correlation_undivided": round(float(np.corrcoef(raw_l, photo_l)[0, 1]), 3)}
+            "arm_luminance_correlation_undivided": round(float(np.corrcoef(raw_l, photo_l)[0, 1]), 3),
+            # diagnosis: a shaded surface's brightness is not proportional to its albedo (the specular sheen does
+            # not scale with the tone, so dark skin comes out relatively brighter): the tone's share is fitted
+            # (log arm on log tone) and taken out of both sides before correlating with the photo (logs)
+            "luminance_correlation_tone_partialled": round(partial_correlation(raw_l, photo_l, tone_l), 3),
+            "arm_exponent_of_tone": round(float(np.polyfit(np.log(tone_l), np.log(raw_l), 1)[0]), 3)}
+
+
+def partial_correlation(arm: list[float], photo: list[float], tone: list[float]) -> float:
+    """Correlation of log arm and log photo luminance with log tone regressed out of each."""
+    basis = np.column_stack([np.log(tone), np.ones(len(tone))])
+
+    def residual_of(y: list[float]) -> np.ndarray:
+        ly = np.log(np.asarray(y))
+        return ly - basis @ np.linalg.lstsq(basis, ly, rcond=None)[0]
+
+    return float(np.corrcoef(residual_of(arm), residual_of(photo))[0, 1])
 
 
 def shadow_stats(a: Path, b: Path) -> dict:
