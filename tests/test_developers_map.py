@@ -39,3 +39,13 @@ def test_every_file_the_map_names_exists():
         if not any(c.is_file() for c in candidates):
             gone.append(rel)
     assert not gone, f"DEVELOPERS.md names files that do not exist: {gone}"
+
+
+def test_the_tests_index_names_every_test_file_once():
+    """tests/README.md's table says where each specification lives: every test file in it, exactly once."""
+    index = (ROOT / "tests" / "README.md").read_text()
+    files = sorted(p.stem for p in (ROOT / "tests").glob("test_*.py"))
+    counts = {name: len(re.findall(rf"`{name}`", index)) for name in files}
+    assert {n: c for n, c in counts.items() if c != 1} == {}
+    named = set(re.findall(r"`(test_\w+)`", index))
+    assert named <= set(files), f"named but missing: {sorted(named - set(files))}"

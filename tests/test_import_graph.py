@@ -1,7 +1,7 @@
 """No import circle between files: every module of `chocaff` and `renderers` is parsed (not imported), its
 imports resolved to the module file they load, and the graph must have no cycle.
 
-Why a file-level rule and not only the stage rule of test_one_source.py: two modules of one stage that import
+Why a file-level rule and not only the stage rule below: two modules of one stage that import
 each other (even lazily, inside a function) cannot be read, tested or replaced one at a time, and whichever
 is imported first sees the other half-initialised. Counted: module-level and function-level imports,
 `from x import y` resolved to `x/y.py` when y is a module, else to `x`. Not counted: imports under
@@ -161,3 +161,55 @@ def _tree(tmp: Path, files: dict[str, str]) -> dict[str, Path]:
 ])
 def test_the_checker_finds_exactly_the_circles(tmp_path, files, expected):
     assert cycles(import_graph(_tree(tmp_path, files))) == expected
+
+
+# --------------------------------------------------------------------------- the stage rules
+
+TESTS = ROOT / "tests"
+
+
+def test_renderers_import_nothing_from_chocaff():
+    import ast
+
+    for path in (TESTS.parent / "renderers").rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
+                [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            assert not any(n == "chocaff" or n.startswith("chocaff.") for n in names), f"{path} imports {names}"
+
+
+def _stage_imports() -> dict[str, set[str]]:
+    """package stage -> stages it imports (parsed, so lazy imports inside functions count too)."""
+    import ast
+
+    edges: dict[str, set[str]] = {}
+    pkg = TESTS.parent / "chocaff"
+    for path in pkg.rglob("*.py"):
+        parts = path.relative_to(pkg).parts
+        if len(parts) < 2:
+            continue
+        src = parts[0]
+        for node in ast.walk(ast.parse(path.read_text())):
+            mods = [a.name for a in node.names] if isinstance(node, ast.Import) else (
+                [node.module] if isinstance(node, ast.ImportFrom) and node.module else [])
+            for mod in mods:
+                p = mod.split(".")
+                if p[0] == "chocaff" and len(p) > 1 and p[1] != src and not p[1].startswith("_"):
+                    edges.setdefault(src, set()).add(p[1])
+    return edges
+
+
+def test_stages_import_each_other_without_cycles():
+    edges = _stage_imports()
+
+    def reach(a: str) -> set[str]:
+        seen, todo = set(), [a]
+        while todo:
+            for b in edges.get(todo.pop(), ()):
+                if b not in seen:
+                    seen.add(b)
+                    todo.append(b)
+        return seen
+
+    assert not [a for a in edges if a in reach(a)], edges
+    assert not edges.get("core"), "chocaff.core is the bottom layer inside chocaff"

@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import json
+from pathlib import Path
+
 import numpy as np
 import pytest
 import trimesh
+from typer.testing import CliRunner
 
 import label_fixtures as fx
+from chocaff.cli import app
 from chocaff.core.classes import Category
 from chocaff.core.errors import ChocaffError
 from chocaff.mesh.meshio import detect_up, read_mesh, rotated, unit_scale
@@ -193,3 +198,52 @@ def test_bad_options(tmp_path, cup):
         read_mesh(path, up="w")
     with pytest.raises(ChocaffError, match="unknown unit"):
         read_mesh(path, unit="inch")
+
+
+# --------------------------------------------------------------------------- a silent fallback made visible:
+# parts whose UVs cannot be kept are merged without them, with a warning that label-mesh prints and records
+
+
+def _textured_and_plain_parts(tmp_path: Path) -> Path:
+    textured = trimesh.creation.box(extents=(0.1, 0.1, 0.1))
+    uv = np.random.default_rng(0).random((len(textured.vertices), 2))
+    textured.visual = trimesh.visual.TextureVisuals(uv=uv, image=None)
+    plain = trimesh.creation.icosphere(radius=0.02)
+    plain.apply_translation((0.2, 0, 0))
+    plain.visual = trimesh.visual.ColorVisuals(plain, face_colors=[255, 0, 0, 255])
+    path = tmp_path / "parts.glb"
+    trimesh.Scene([textured, plain]).export(path)
+    return path
+
+
+def test_parts_whose_uvs_cannot_be_kept_warn(tmp_path):
+    from chocaff.mesh.meshio import read_mesh
+
+    loaded = read_mesh(_textured_and_plain_parts(tmp_path))
+    assert len(loaded.mesh.faces) == 12 + 1280, "the geometry of both parts is kept (box + icosphere)"
+    assert any("UVs and materials were dropped" in w for w in loaded.conversion["warnings"])
+
+
+def test_a_failed_merge_warns_too(tmp_path, monkeypatch):
+    from chocaff.mesh import meshio
+
+    real = trimesh.util.concatenate
+
+    def fussy(meshes, *a, **k):
+        if any(getattr(m.visual, "uv", None) is not None for m in meshes):
+            raise ValueError("incompatible visuals")
+        return real(meshes, *a, **k)
+
+    monkeypatch.setattr(trimesh.util, "concatenate", fussy)
+    loaded = meshio.read_mesh(_textured_and_plain_parts(tmp_path))
+    assert any("incompatible visuals" in w for w in loaded.conversion["warnings"])
+
+
+def test_label_mesh_prints_and_records_the_warning(tmp_path):
+    from chocaff.mesh.usd_io import read_labelled_usd
+
+    out = tmp_path / "parts.usda"
+    res = CliRunner().invoke(app, ["label-mesh", str(_textured_and_plain_parts(tmp_path)), "-c", "box", "-o", str(out)])
+    assert res.exit_code == 0, res.output
+    assert "UVs and materials were dropped" in res.output
+    assert "UVs and materials were dropped" in json.dumps(read_labelled_usd(out).meta)
