@@ -45,6 +45,8 @@ def test_old_import_paths_warn_and_give_the_same_object(old, new, name, monkeypa
     ("chocaff.hands.build", "HANDS", "chocaff.hands.arms", "HANDS"),
     ("chocaff.mesh.library", "SPECS", "chocaff.mesh.catalogue", "SPECS"),
     ("chocaff.mesh.library", "profile", "chocaff.mesh.revolve", "profile"),
+    ("chocaff.scene.distractors", "paint_tablecloth", "chocaff.scene.tablecloth", "paint_tablecloth"),
+    ("chocaff.scene.distractors", "_plane_map", "chocaff.scene.plane", "plane_map"),
 ])
 def test_names_a_split_module_gave_away_warn_and_give_the_new_object(old, name, new, new_name):
     import importlib

@@ -15,7 +15,7 @@ from PIL import Image
 from chocaff.core.assets import backgrounds_dir
 from chocaff.core.camera import CHOC_INTRINSICS as K
 from chocaff.core.errors import ChocaffError
-from chocaff.scene import distractors, tables
+from chocaff.scene import tablecloth, tables
 from chocaff.scene.backgrounds import horizon_row, read_backgrounds, pitch_from_horizon
 from chocaff.scene.sampler import ObjectGeometry, SamplerConfig, plane_normal, sample_table_pose
 
@@ -45,16 +45,16 @@ def test_horizon_and_pitch_are_inverse():
 
 def test_tablecloth_lies_on_the_plane_and_is_reproducible():
     photo = np.full((K.height, K.width, 3), 90, np.uint8)
-    draw = distractors.draw_tablecloth(np.random.default_rng(5))
-    assert draw == distractors.draw_tablecloth(np.random.default_rng(5))
+    draw = tablecloth.draw_tablecloth(np.random.default_rng(5))
+    assert draw == tablecloth.draw_tablecloth(np.random.default_rng(5))
     h, pitch = 0.45, 20.0
-    out = distractors.paint_tablecloth(photo, draw, K, h, pitch)
-    assert np.array_equal(out, distractors.paint_tablecloth(photo, draw, K, h, pitch))
+    out = tablecloth.paint_tablecloth(photo, draw, K, h, pitch)
+    assert np.array_equal(out, tablecloth.paint_tablecloth(photo, draw, K, h, pitch))
     changed = np.any(out != photo, axis=2)
     # nothing at or above the horizon; the far edge straight ahead where the ray-plane geometry puts it
     assert not changed[: int(horizon_row(pitch, K.fy, K.cy)) + 1].any()
     col = changed[:, K.width // 2]
-    edge = distractors.far_edge_row(draw, K, h, pitch) * K.height
+    edge = tablecloth.far_edge_row(draw, K, h, pitch) * K.height
     assert abs(np.argmax(col) - edge) <= 1.5
     assert col[int(edge) + 2:].all()
 

@@ -21,7 +21,7 @@ from chocaff.core.camera import Intrinsics
 from chocaff.core.errors import ChocaffError
 from chocaff.core.vectors import vec2
 from chocaff.scene.backgrounds import SURFACES, _plane, _read_rgb, fit_image, horizon_row, pitch_from_horizon
-from chocaff.scene.distractors import plane_frame
+from chocaff.scene.plane import plane_frame
 
 
 def plane_point_pixels(points_world: np.ndarray, k: Intrinsics) -> np.ndarray:

@@ -16,7 +16,7 @@ uniform fine noise hides the seams where the projection axis changes.
 
 The sleeve is appearance only: faces farther from the wrist along the grasp's forearm direction
 than a drawn cut distance take a cloth texture (the tablecloth palette and patterns of
-`chocaff.scene.distractors`), with an optional cuff band at its hand end. The mesh is unchanged, so
+`chocaff.scene.tablecloth`), with an optional cuff band at its hand end. The mesh is unchanged, so
 the label renderer draws the same arm (class 3, sleeve included).
 
 The result crosses into `renderers/` (which imports nothing from chocaff) as plain arrays
@@ -108,7 +108,7 @@ def tone_at(t: float) -> np.ndarray:
 def draw_skin(rng: np.random.Generator, *, sleeves: bool = True) -> SkinDraw:
     """The frame's draws in a fixed order (the sleeve is always drawn, then dropped when sleeves are off,
     so turning sleeves off changes nothing else)."""
-    from chocaff.scene.distractors import CLOTH_COLOURS, CLOTH_PATTERNS
+    from chocaff.scene.tablecloth import CLOTH_COLOURS, CLOTH_PATTERNS
 
     t = float(rng.uniform(0.0, 1.0))
     jitter = rng.normal(0.0, 0.02, 3) * np.array([1.0, 0.8, 0.8])
@@ -266,7 +266,7 @@ class ArmLook:
 
 def arm_look(geom: ArmGeometry, draw: SkinDraw) -> ArmLook:
     """The arm's appearance for this frame (pure); no sleeve where the wrist distance is unknown."""
-    from chocaff.scene.distractors import cloth_texture
+    from chocaff.scene.tablecloth import cloth_texture
 
     f = geom.faces
     rng = np.random.default_rng(draw.seed)

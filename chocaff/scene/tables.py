@@ -7,7 +7,7 @@ of their finish. Here:
 - `draw_table` draws one frame's table: its material (`TABLE_KINDS`, colours from `PALETTES`), texture scale,
   turn, where it ends (far edge, sides, and the near edge with the top's thickness when the table starts in
   view), roughness of its finish, an optional place mat; with `pattern_share` > 0 that share of frames gets
-  a strong-pattern cloth instead (`chocaff.scene.distractors.draw_tablecloth`: checks, stripes, dots);
+  a strong-pattern cloth instead (`chocaff.scene.tablecloth.draw_tablecloth`: checks, stripes, dots);
 - `table_texture` builds the material's albedo (procedural, seeded, tiling; the colour-free layers cached);
 - `paint_table` paints it into the photo through the plane's perspective (exact: the table lies below
   everything else in the frame), lit in linear light by the frame's environment (`renderers.ibl.Ibl`: the SH
@@ -32,7 +32,7 @@ from chocaff.core.camera import Intrinsics
 from chocaff.core.colour import LUMA, linear_to_srgb, srgb_to_linear
 
 if TYPE_CHECKING:
-    from chocaff.scene.distractors import TableclothDraw
+    from chocaff.scene.tablecloth import TableclothDraw
 
 #: Table materials and their shares of frames (strong patterns only through `pattern_share`).
 TABLE_KINDS = ("wood", "laminate", "stone", "glass", "cloth", "patterned_cloth")
@@ -100,7 +100,7 @@ class TableDraw:
 def draw_table(rng: np.random.Generator, pattern_share: float = 0.0) -> TableDraw:
     """One frame's table; the draw order is fixed (every draw made whatever the kind), so it depends only on the
     generator state, and `pattern_share` changes only the frames it turns into strong-pattern cloths."""
-    from chocaff.scene.distractors import draw_tablecloth
+    from chocaff.scene.tablecloth import draw_tablecloth
 
     u = rng.uniform(size=16)
     kind = TABLE_KINDS[int(np.searchsorted(np.cumsum(KIND_WEIGHTS) / sum(KIND_WEIGHTS), u[0], side="right"))]
@@ -200,7 +200,7 @@ def zlib_crc(text: str) -> int:
 def table_texture(draw: TableDraw, size: int = TEXTURE_SIZE) -> np.ndarray:
     """(size, size, 3) float32 linear albedo of the table's material (tiling)."""
     if draw.kind == "pattern":
-        from chocaff.scene.distractors import cloth_texture
+        from chocaff.scene.tablecloth import cloth_texture
 
         cloth = draw.cloth
         assert cloth is not None, "a pattern table carries its cloth draw"
@@ -296,9 +296,9 @@ def paint_table(photo: np.ndarray, draw: TableDraw, k: Intrinsics, camera_height
     direction, the sun's highlight); glass lets `transmission` of the photo behind it through. Where the table
     starts in view, its front face (the top's thickness) is painted under the near edge and the floor under the
     table is shaded. Anti-aliased edges (a one-pixel ramp of the signed distance in pixels)."""
-    from chocaff.scene.distractors import _plane_map
+    from chocaff.scene.plane import plane_map
 
-    x, y, dist, hits = _plane_map(k, float(camera_height_m), float(pitch_deg))
+    x, y, dist, hits = plane_map(k, float(camera_height_m), float(pitch_deg))
     px_m = dist / k.fy
     xr = x - draw.centre_right_m
     side = (draw.half_width_m - np.abs(xr)) / np.maximum(px_m, 1e-6)
@@ -378,7 +378,7 @@ def _world_rays(k: Intrinsics) -> np.ndarray:
 def _front_hits(k: Intrinsics, camera_height_m: float, pitch_deg: float, draw: TableDraw):
     """Per pixel: where its ray meets the vertical plane of the table's near edge (height below the top, metres
     right of the table's centre) and whether it does in front of the camera."""
-    from chocaff.scene.distractors import plane_frame
+    from chocaff.scene.plane import plane_frame
 
     n, right, fwd = plane_frame(pitch_deg)
     rays = _world_rays(k)
@@ -427,7 +427,7 @@ def _place_mat(albedo: np.ndarray, draw: TableDraw, x: np.ndarray, y: np.ndarray
 def table_rows(draw: TableDraw, k: Intrinsics, camera_height_m: float, pitch_deg: float) -> tuple[float, float]:
     """Image rows (fractions of the height) between which table-top objects stand on the table: below its far
     edge and above its near edge (straight ahead), with a margin."""
-    from chocaff.scene.distractors import plane_frame
+    from chocaff.scene.plane import plane_frame
 
     n, _, fwd = plane_frame(pitch_deg)
     foot = -camera_height_m * n
