@@ -287,7 +287,9 @@ def bench_new(work: Path, labels: Path, n: int, workers: int, gl: str) -> tuple[
         cfg = RenderConfig(objects=labels, frames_per_pair=max(2, frames // 200 + 1), gl=gl, limit=frames)
         return lambda: run_new(cfg, RunOptions(out=out, workers=workers, progress=False, contact_sheet=False))
 
-    photos = sorted(backgrounds_dir().glob("*.png"))
+    from chocaff.scene.backgrounds import read_backgrounds
+
+    photos = [b.file for b in read_backgrounds(backgrounds_dir())]  # the bundled reader: .png and .jpg alike
 
     def floor_run(frames: int):
         out = _fresh(work / f"out-newfloor-{workers}-{frames}")
