@@ -24,12 +24,18 @@ def plane_frame(pitch_deg: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return n, right, np.cross(n, right)
 
 
+def world_rays(k: Intrinsics, scale: int = 1) -> np.ndarray:
+    """(H, W, 3) unnormalised rays through the pixel centres (at `scale` x resolution) in the CHOC world: x right,
+    y forward (depth 1), z up; the camera's pitch is the plane's (`plane_frame`), not the rays'."""
+    u, v = np.meshgrid((np.arange(k.width * scale) + 0.5) / scale, (np.arange(k.height * scale) + 0.5) / scale)
+    return np.stack([(u - k.cx) / k.fx, np.ones_like(u), -(v - k.cy) / k.fy], axis=-1)
+
+
 def plane_coordinates(k: Intrinsics, camera_height_m: float, pitch_deg: float, scale: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per pixel (at `scale` x resolution): metres right and forward on the plane where the pixel's ray meets
     it, and whether it does (rays at or above the horizon never do)."""
     n, right, fwd = plane_frame(pitch_deg)
-    u, v = np.meshgrid((np.arange(k.width * scale) + 0.5) / scale, (np.arange(k.height * scale) + 0.5) / scale)
-    rays = np.stack([(u - k.cx) / k.fx, np.ones_like(u), -(v - k.cy) / k.fy], axis=-1)
+    rays = world_rays(k, scale)
     denom = rays @ n
     hits = denom < -1e-6
     t = np.where(hits, -camera_height_m / np.where(hits, denom, -1.0), 0.0)

@@ -370,18 +370,13 @@ def table_texture_mean(draw: TableDraw) -> np.ndarray:
     return table_texture(draw, 64).reshape(-1, 3).mean(axis=0)
 
 
-def _world_rays(k: Intrinsics) -> np.ndarray:
-    u, v = np.meshgrid(np.arange(k.width) + 0.5, np.arange(k.height) + 0.5)
-    return np.stack([(u - k.cx) / k.fx, np.ones_like(u), -(v - k.cy) / k.fy], axis=-1)
-
-
 def _front_hits(k: Intrinsics, camera_height_m: float, pitch_deg: float, draw: TableDraw):
     """Per pixel: where its ray meets the vertical plane of the table's near edge (height below the top, metres
     right of the table's centre) and whether it does in front of the camera."""
-    from chocaff.scene.plane import plane_frame
+    from chocaff.scene.plane import plane_frame, world_rays
 
     n, right, fwd = plane_frame(pitch_deg)
-    rays = _world_rays(k)
+    rays = world_rays(k)
     foot = -camera_height_m * n
     origin_fwd = float(foot @ fwd) + draw.near_m
     denom = rays @ fwd
