@@ -164,52 +164,43 @@ def test_the_checker_finds_exactly_the_circles(tmp_path, files, expected):
 
 
 # --------------------------------------------------------------------------- the stage rules
+# Stricter than the file rule: every import counts, `if TYPE_CHECKING:` ones included.
 
-TESTS = ROOT / "tests"
+
+def _absolute_imports(path: Path) -> list[str]:
+    """Every module an import statement in `path` names absolutely (anywhere in the file; relative ones left out)."""
+    names: list[str] = []
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            names.append(node.module)
+    return names
 
 
 def test_renderers_import_nothing_from_chocaff():
-    import ast
-
-    for path in (TESTS.parent / "renderers").rglob("*.py"):
-        for node in ast.walk(ast.parse(path.read_text())):
-            names = [a.name for a in node.names] if isinstance(node, ast.Import) else (
-                [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
-            assert not any(n == "chocaff" or n.startswith("chocaff.") for n in names), f"{path} imports {names}"
+    for path in (ROOT / "renderers").rglob("*.py"):
+        names = _absolute_imports(path)
+        assert not any(n == "chocaff" or n.startswith("chocaff.") for n in names), f"{path} imports {names}"
 
 
 def _stage_imports() -> dict[str, set[str]]:
     """package stage -> stages it imports (parsed, so lazy imports inside functions count too)."""
-    import ast
-
     edges: dict[str, set[str]] = {}
-    pkg = TESTS.parent / "chocaff"
+    pkg = ROOT / "chocaff"
     for path in pkg.rglob("*.py"):
         parts = path.relative_to(pkg).parts
         if len(parts) < 2:
             continue
         src = parts[0]
-        for node in ast.walk(ast.parse(path.read_text())):
-            mods = [a.name for a in node.names] if isinstance(node, ast.Import) else (
-                [node.module] if isinstance(node, ast.ImportFrom) and node.module else [])
-            for mod in mods:
-                p = mod.split(".")
-                if p[0] == "chocaff" and len(p) > 1 and p[1] != src and not p[1].startswith("_"):
-                    edges.setdefault(src, set()).add(p[1])
+        for mod in _absolute_imports(path):
+            p = mod.split(".")
+            if p[0] == "chocaff" and len(p) > 1 and p[1] != src and not p[1].startswith("_"):
+                edges.setdefault(src, set()).add(p[1])
     return edges
 
 
 def test_stages_import_each_other_without_cycles():
     edges = _stage_imports()
-
-    def reach(a: str) -> set[str]:
-        seen, todo = set(), [a]
-        while todo:
-            for b in edges.get(todo.pop(), ()):
-                if b not in seen:
-                    seen.add(b)
-                    todo.append(b)
-        return seen
-
-    assert not [a for a in edges if a in reach(a)], edges
+    assert not cycles(edges), edges  # no stage imports itself (p[1] != src), so circles are groups of two or more
     assert not edges.get("core"), "chocaff.core is the bottom layer inside chocaff"
