@@ -4,6 +4,7 @@
     .venv/bin/python benchmarks/bench_look.py --frames 240 --src ../before --work /tmp/look-before --json b.json
     .venv/bin/python benchmarks/bench_look.py --sheet docs/look_before_after.jpg --before /tmp/look-before/full \
         --after /tmp/look-after/full                                          # the sheet only, from two runs
+    .venv/bin/python benchmarks/bench_look.py --only light --backgrounds DIR    # the light alone, over another photo set
 
 The first N planned frames of the default `chocaff render` run of the tree `--src` (default: this one) are rendered
 twice into fresh folders, in this process (`--workers`): `full` (the default look) and `no-shadows` (the same run
@@ -18,7 +19,8 @@ same backgrounds copied without their JSON (no support plane). The measures, com
   by its drawn skin tone (`extra.skin.tone_srgb`), against the bare photo's mean linear colour: correlation over
   frames of the luminances, and of the red shares r / (r + g + b). Beside it, two diagnoses: the undivided arm
   luminance, and the luminance correlation with the tone's fitted share taken out (logs), since a shaded arm's
-  brightness grows slower than its tone (the sheen does not scale with it).
+  brightness grows slower than its tone (the sheen does not scale with it). Beside them the photo set's spread in
+  brightness: a correlation with the photo is only as strong as the photos differ.
 - shadows (A/B): table-top frames: the mean luminance of the ring 3-15 px around the standing object, the part of it
   at or below the object's centre row (below and around), outside every rendered pixel, with shadows over without.
   A frame is shadowed when it is darker by 7% or more; the share over table-top frames. Over the photos without a
@@ -210,19 +212,28 @@ def shadow_stats(a: Path, b: Path) -> dict:
             "with_plane_shadow_record": plane, "with_contact_shadow_record": contact}
 
 
-def measure(src: Path, work: Path, frames: int, workers: int, bare_frames: int) -> dict:
+def measure(src: Path, work: Path, frames: int, workers: int, bare_frames: int, photos: Path | None = None,
+            only: str | None = None) -> dict:
+    """Every measure over the first `frames` frames of the default run, over `photos` (None: the bundled default
+    set); `only="light"`: the default-look run and the light measure alone (the light over another photo set)."""
     from chocaff.core.assets import backgrounds_dir
     from chocaff.scene.backgrounds import read_backgrounds
 
-    bgs = {b.name: b for b in read_backgrounds(backgrounds_dir())}
+    bgs = {b.name: b for b in read_backgrounds(photos if photos is not None else backgrounds_dir())}
     print(f"tree {src} (chocaff from {sys.modules['chocaff'].__file__}); load before: {os.getloadavg()}", flush=True)
-    out: dict = {"src": str(src), "frames": frames, "workers": workers, "load_before": os.getloadavg()}
-    for name, shadows in (("full", True), ("no-shadows", False)):
-        wall = render(work / name, frames, workers, shadows)
+    out: dict = {"src": str(src), "frames": frames, "workers": workers, "photos": str(photos or "default"),
+                 "load_before": os.getloadavg()}
+    runs = (("full", True),) if only == "light" else (("full", True), ("no-shadows", False))
+    for name, shadows in runs:
+        wall = render(work / name, frames, workers, shadows, backgrounds=photos)
         out[f"{name}_s_per_frame"] = round(wall / frames, 3)
         print(f"{name}: {wall:.0f} s ({wall / frames:.2f} s/frame)", flush=True)
-    out["grain"] = grain_stats(work / "full")
     out["light"] = light_stats(work / "full", bgs)
+    out["photo_brightness"] = photo_brightness(bgs)
+    if only == "light":
+        out["load_after"] = os.getloadavg()
+        return out
+    out["grain"] = grain_stats(work / "full")
     out["shadows"] = shadow_stats(work / "full", work / "no-shadows")
     bare = work / "photos-without-json"
     if bare.exists():
@@ -235,6 +246,14 @@ def measure(src: Path, work: Path, frames: int, workers: int, bare_frames: int) 
     out["shadows_without_support_json"] = shadow_stats(work / "bare-full", work / "bare-no-shadows")
     out["load_after"] = os.getloadavg()
     return out
+
+
+def photo_brightness(bgs: dict) -> dict:
+    """How far the photo set spreads in brightness (its mean linear luminances): a correlation with the photo can
+    only be as strong as the photos differ, so the light measure is read beside this."""
+    lum = np.array([float(srgb_to_linear(b.read().reshape(-1, 3) / 255.0).mean(axis=0) @ LUMA) for b in bgs.values()])
+    return {"photos": int(len(lum)), "sd_log_luminance": round(float(np.log(lum).std()), 3),
+            "brightest_over_darkest": round(float(lum.max() / lum.min()), 2)}
 
 
 # --------------------------------------------------------------------------- the sheet
@@ -277,6 +296,10 @@ def main(argv=None) -> int:
     ap.add_argument("--sheet", type=Path, default=None, help="write the before/after sheet (needs --before, --after)")
     ap.add_argument("--before", type=Path, default=None)
     ap.add_argument("--after", type=Path, default=None)
+    ap.add_argument("--backgrounds", type=Path, default=None,
+                    help="the photo set every run renders over (default: the bundled default set)")
+    ap.add_argument("--only", choices=("light",), default=None,
+                    help="light: one run and the light measure alone (e.g. the light over another photo set)")
     args = ap.parse_args(argv)
     if args.sheet is not None:
         if args.before is None or args.after is None:
@@ -284,7 +307,8 @@ def main(argv=None) -> int:
         write_sheet(args.sheet, args.before, args.after)
         return 0
     sys.path.insert(0, str(args.src.resolve()))
-    result = measure(args.src.resolve(), args.work, args.frames, args.workers, args.bare_frames)
+    result = measure(args.src.resolve(), args.work, args.frames, args.workers, args.bare_frames,
+                     args.backgrounds.resolve() if args.backgrounds else None, args.only)
     print(json.dumps(result, indent=2))
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))

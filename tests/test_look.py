@@ -1,4 +1,5 @@
-"""The RGB look of new frames (light, shadows, camera, clutter): each switch changes its own pixels only.
+"""The RGB look of new frames (light, shadows, camera, clutter): each switch changes its own pixels only, and
+the light follows the photo (a photo at half its brightness, half as bright a render).
 
 Oracles: the exact label pass (the same views with and without an effect), the frames' recorded draws,
 and what an effect can do to a pixel: a shadow only darkens, and only outside the meshes; clutter only
@@ -146,3 +147,46 @@ def test_a_run_with_every_effect_and_one_with_none_share_every_label_file(tmp_pa
         assert e["camera"]["jpeg_quality"] >= 70 and e["camera"]["motion_length_px"] > 0
         assert e["camera"]["grain"] and "defocus_sigma_px" in e["camera"]  # per rendered part: soften, noise, ratio
         assert "plane_shadow" in e and e["renderer"] == {"backend": "raster"}
+
+
+def test_a_darker_photo_darkens_what_is_rendered_in_proportion(tmp_path):
+    """The light follows the photo: the same frames over the same photos at half their linear brightness (every
+    draw the same) give an object and arm at half their linear brightness. Oracle: light transport is linear, and
+    the environment's gain follows the photo's mean (chocaff.scene.environment), so radiance scales with it;
+    what the measure of issue 21 (arm / skin tone against the photo, over frames) can only see through the
+    skin tones and the photo set's spread is checked here frame by frame, tone apart."""
+    from chocaff.core.images import read_image
+
+    def lin(x):
+        x = np.asarray(x, np.float64) / 255.0
+        return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
+
+    bright, dark = tmp_path / "bright", tmp_path / "dark"
+    for d in (bright, dark):
+        d.mkdir()
+    for name in BACKGROUNDS:
+        photo = read_image(PHOTOS / name, mode="rgb")
+        half = 0.5 * lin(photo)
+        srgb = np.where(half <= 0.0031308, 12.92 * half, 1.055 * half ** (1 / 2.4) - 0.055)
+        for d, img in ((bright, photo), (dark, np.clip(np.rint(srgb * 255.0), 0, 255).astype(np.uint8))):
+            # both copies lossless (PNG bytes under the photo's own name): only the brightness differs
+            ok, data = cv2.imencode(".png", np.ascontiguousarray(img[:, :, ::-1]))
+            assert ok
+            (d / name).write_bytes(data.tobytes())
+            (d / name).with_suffix(".json").write_bytes((PHOTOS / name).with_suffix(".json").read_bytes())
+    a = _frames(_config(backgrounds=bright), tmp_path / "a", n=8)
+    b = _frames(_config(backgrounds=dark), tmp_path / "b", n=8)
+    hands = 0
+    for index, (frame, views, rgb, record) in a.items():
+        frame_b, views_b, rgb_b, record_b = b[index]
+        assert np.array_equal(views.instance, views_b.instance)  # the same poses
+        assert record["lighting"]["exposure"] == record_b["lighting"]["exposure"]  # the same light draws
+        inside = cv2.erode((views.instance > 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
+        # pixels neither clipped in the bright frame nor lost to 8-bit quantisation in the dark one
+        usable = inside & (rgb.max(axis=2) < 250) & (rgb_b.min(axis=2) >= 24)
+        if usable.sum() < 200:
+            continue
+        ratio = lin(rgb_b[usable]).sum(axis=1) / np.maximum(lin(rgb[usable]).sum(axis=1), 1e-9)
+        assert abs(float(np.median(ratio)) - 0.5) < 0.03, (index, float(np.median(ratio)))
+        hands += int(frame.grasp is not None)
+    assert hands >= 2  # held objects with their arm, not only table-top ones
