@@ -144,7 +144,12 @@ def grain_stats(out: Path) -> dict:
     return {"all": summary(q), "with_table_or_cloth": summary(q[c]), "photo_surface": summary(q[~c])}
 
 
-def light_stats(out: Path, backgrounds: dict) -> dict:
+def photo_means(backgrounds: dict) -> dict[str, np.ndarray]:
+    """Each photo's mean linear colour, by name (read once: the light measures compare against it)."""
+    return {name: srgb_to_linear(b.read().reshape(-1, 3) / 255.0).mean(axis=0) for name, b in backgrounds.items()}
+
+
+def light_stats(out: Path, photos: dict[str, np.ndarray]) -> dict:
     arm_l, photo_l, arm_r, photo_r, raw_l, tone_l = [], [], [], [], [], []
     for r in records(out):
         skin = r["extra"].get("skin")
@@ -158,7 +163,7 @@ def light_stats(out: Path, backgrounds: dict) -> dict:
         lit = raw / np.maximum(srgb_to_linear(np.array(skin["tone_srgb"])), 1e-4)
         raw_l.append(float(raw @ LUMA))
         tone_l.append(float(srgb_to_linear(np.array(skin["tone_srgb"])) @ LUMA))
-        photo = srgb_to_linear(backgrounds[r["background"]].read().reshape(-1, 3) / 255.0).mean(axis=0)
+        photo = photos[r["background"]]
         arm_l.append(float(lit @ LUMA))
         photo_l.append(float(photo @ LUMA))
         arm_r.append(float(lit[0] / lit.sum()))
@@ -228,8 +233,9 @@ def measure(src: Path, work: Path, frames: int, workers: int, bare_frames: int, 
         wall = render(work / name, frames, workers, shadows, backgrounds=photos)
         out[f"{name}_s_per_frame"] = round(wall / frames, 3)
         print(f"{name}: {wall:.0f} s ({wall / frames:.2f} s/frame)", flush=True)
-    out["light"] = light_stats(work / "full", bgs)
-    out["photo_brightness"] = photo_brightness(bgs)
+    means = photo_means(bgs)
+    out["light"] = light_stats(work / "full", means)
+    out["photo_brightness"] = photo_brightness(means)
     if only == "light":
         out["load_after"] = os.getloadavg()
         return out
@@ -248,10 +254,10 @@ def measure(src: Path, work: Path, frames: int, workers: int, bare_frames: int, 
     return out
 
 
-def photo_brightness(bgs: dict) -> dict:
+def photo_brightness(photos: dict[str, np.ndarray]) -> dict:
     """How far the photo set spreads in brightness (its mean linear luminances): a correlation with the photo can
     only be as strong as the photos differ, so the light measure is read beside this."""
-    lum = np.array([float(srgb_to_linear(b.read().reshape(-1, 3) / 255.0).mean(axis=0) @ LUMA) for b in bgs.values()])
+    lum = np.array([float(mean @ LUMA) for mean in photos.values()])
     return {"photos": int(len(lum)), "sd_log_luminance": round(float(np.log(lum).std()), 3),
             "brightest_over_darkest": round(float(lum.max() / lum.min()), 2)}
 

@@ -155,20 +155,19 @@ def test_a_darker_photo_darkens_what_is_rendered_in_proportion(tmp_path):
     the environment's gain follows the photo's mean (chocaff.scene.environment), so radiance scales with it;
     what the measure of issue 21 (arm / skin tone against the photo, over frames) can only see through the
     skin tones and the photo set's spread is checked here frame by frame, tone apart."""
+    from chocaff.core.colour import linear_to_srgb, srgb_to_linear
     from chocaff.core.images import read_image
 
     def lin(x):
-        x = np.asarray(x, np.float64) / 255.0
-        return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
+        return srgb_to_linear(np.asarray(x) / 255.0, np.float64)
 
     bright, dark = tmp_path / "bright", tmp_path / "dark"
     for d in (bright, dark):
         d.mkdir()
     for name in BACKGROUNDS:
         photo = read_image(PHOTOS / name, mode="rgb")
-        half = 0.5 * lin(photo)
-        srgb = np.where(half <= 0.0031308, 12.92 * half, 1.055 * half ** (1 / 2.4) - 0.055)
-        for d, img in ((bright, photo), (dark, np.clip(np.rint(srgb * 255.0), 0, 255).astype(np.uint8))):
+        half = np.rint(linear_to_srgb(0.5 * lin(photo)) * 255.0).astype(np.uint8)
+        for d, img in ((bright, photo), (dark, half)):
             # both copies lossless (PNG bytes under the photo's own name): only the brightness differs
             ok, data = cv2.imencode(".png", np.ascontiguousarray(img[:, :, ::-1]))
             assert ok
@@ -178,7 +177,7 @@ def test_a_darker_photo_darkens_what_is_rendered_in_proportion(tmp_path):
     b = _frames(_config(backgrounds=dark), tmp_path / "b", n=8)
     hands = 0
     for index, (frame, views, rgb, record) in a.items():
-        frame_b, views_b, rgb_b, record_b = b[index]
+        _, views_b, rgb_b, record_b = b[index]
         assert np.array_equal(views.instance, views_b.instance)  # the same poses
         assert record["lighting"]["exposure"] == record_b["lighting"]["exposure"]  # the same light draws
         inside = cv2.erode((views.instance > 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0
