@@ -193,20 +193,6 @@ def interior(region: np.ndarray, px: int = 2) -> np.ndarray:
     return out
 
 
-def add_noise(rgb: np.ndarray, weight: np.ndarray, sigma: float, seed: int) -> np.ndarray:
-    """Grey (luminance) Gaussian noise of `sigma` grey levels, weighted per pixel by `weight` (0..1)."""
-    if sigma <= 0:
-        return rgb
-    x, y, w, h = cv2.boundingRect((weight > 0).astype(np.uint8))
-    if w == 0 or h == 0:
-        return rgb
-    noise = np.random.default_rng(seed).normal(0.0, sigma, (h, w)).astype(np.float32) * weight[y:y + h, x:x + w]
-    out = rgb.copy()
-    roi = out[y:y + h, x:x + w].astype(np.float32) + noise[:, :, None]
-    out[y:y + h, x:x + w] = np.clip(np.rint(roi), 0, 255).astype(np.uint8)
-    return out
-
-
 @functools.lru_cache(maxsize=4)
 def _radius2(h: int, w: int) -> np.ndarray:
     yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
