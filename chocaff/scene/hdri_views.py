@@ -32,6 +32,7 @@ import cv2
 import numpy as np
 
 from chocaff.core.camera import CHOC_INTRINSICS, Intrinsics
+from chocaff.core.colour import LUMA
 from chocaff.scene.backgrounds import horizon_row
 
 
@@ -80,7 +81,7 @@ EXPOSURE_LOCK = 0.5
 def log_average(radiance: np.ndarray, weights: np.ndarray | None = None) -> float:
     """The (weighted) log-average luminance of linear RGB (negative and non-finite values read as 0)."""
     rad = np.clip(np.nan_to_num(np.asarray(radiance, dtype=np.float64), nan=0.0, posinf=0.0), 0.0, None)
-    log = np.log(rad @ np.array([0.2126, 0.7152, 0.0722]) + 1e-4)
+    log = np.log(rad @ LUMA + 1e-4)
     if weights is None:
         return float(np.exp(log.mean()))
     w = np.broadcast_to(weights, log.shape)

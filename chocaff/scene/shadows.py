@@ -23,6 +23,8 @@ from dataclasses import dataclass, replace
 import cv2
 import numpy as np
 
+from chocaff.core.colour import LUMA
+
 
 #: Filters wider than this (light-view pixels) run on a proportionally reduced light view.
 MAX_BLUR_PX = 4.0
@@ -152,13 +154,12 @@ def light_shares(ibl, plane: Plane) -> tuple[float, float, np.ndarray | None]:
     the other lights give the rest."""
     from renderers.ibl import irradiance
 
-    luma = np.array([0.2126, 0.7152, 0.0722])
     n = np.asarray(plane.normal)
     gain = np.asarray(ibl.gain)
-    env = max(float((irradiance(ibl.sh, np.asarray(ibl.camera_from_env).T @ n) * gain) @ luma), 0.0)
+    env = max(float((irradiance(ibl.sh, np.asarray(ibl.camera_from_env).T @ n) * gain) @ LUMA), 0.0)
     others, best, best_e = 0.0, None, 0.0
     for light in ibl.lights:
-        e = float(np.asarray(light.colour) @ luma) * max(float(-np.dot(n, light.direction)), 0.0)
+        e = float(np.asarray(light.colour) @ LUMA) * max(float(-np.dot(n, light.direction)), 0.0)
         if light.shadows and e > best_e:
             if best is not None:
                 others += best_e
@@ -288,10 +289,9 @@ def environment_weights(ibl, directions: np.ndarray) -> np.ndarray:
     direction (camera frame), clipped at 0: the weight of each sample of the cosine-distributed directions."""
     from renderers.ibl import sh_basis
 
-    luma = np.array([0.2126, 0.7152, 0.0722])
     d_env = np.asarray(directions, np.float64) @ np.asarray(ibl.camera_from_env, np.float64)  # rows: R^T d
     rad = sh_basis(d_env) @ np.asarray(ibl.sh, np.float64) * np.asarray(ibl.gain)
-    return np.clip(rad @ luma, 0.0, None)
+    return np.clip(rad @ LUMA, 0.0, None)
 
 
 def plane_occlusion(point_sets, plane: Plane, intrinsics, region: np.ndarray, ibl,

@@ -297,6 +297,7 @@ def paint_table(photo: np.ndarray, draw: TableDraw, k: Intrinsics, camera_height
     starts in view, its front face (the top's thickness) is painted under the near edge and the floor under the
     table is shaded. Anti-aliased edges (a one-pixel ramp of the signed distance in pixels)."""
     from chocaff.scene.plane import plane_map
+    from chocaff.scene.shadows import Plane
 
     x, y, dist, hits = plane_map(k, float(camera_height_m), float(pitch_deg))
     px_m = dist / k.fy
@@ -319,7 +320,7 @@ def paint_table(photo: np.ndarray, draw: TableDraw, k: Intrinsics, camera_height
     # the view: rays from the camera to the plane points (OpenGL camera frame), for Fresnel and the mirror direction
     rays = _camera_rays(k)[win]
     v = rays / np.linalg.norm(rays, axis=-1, keepdims=True)
-    n_cam = _plane_normal_camera(pitch_deg)
+    n_cam = np.asarray(Plane.support(camera_height_m, pitch_deg).normal, np.float32)  # the top's normal
     cos_v = np.clip(-(v @ n_cam), 0.0, 1.0)
     fresnel = 0.04 + 0.96 * (1.0 - cos_v) ** 5
     smooth = 1.0 - draw.roughness
@@ -358,11 +359,6 @@ def _camera_rays(k: Intrinsics) -> np.ndarray:
     from chocaff.scene.shadows import pixel_rays
 
     return pixel_rays(k).astype(np.float32)
-
-
-def _plane_normal_camera(pitch_deg: float) -> np.ndarray:
-    p = math.radians(pitch_deg)
-    return np.array([0.0, math.cos(p), math.sin(p)], np.float32)
 
 
 def table_texture_mean(draw: TableDraw) -> np.ndarray:
