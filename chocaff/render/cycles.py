@@ -60,9 +60,6 @@ SHADOW_SIGMA_640 = 2.0
 #: and 0.02-0.04 redder in red share than the raster path draws the same skin under the same light.
 SKIN_SUBSURFACE = {"weight": 0.25, "radius": (1.0, 0.35, 0.2), "scale_m": 0.004}
 SKIN_TONE_VARIATION = {"amount": 0.35, "scale": 60.0}
-#: The raster shader's Fresnel at normal incidence for every opaque dielectric is 0.04, which is IOR 1.5: skin
-#: and cloth take it too, so both backends reflect the same share of the light (glass keeps its own IOR).
-DIELECTRIC_IOR = 1.5
 
 
 #: Blender's world frame from a map's own frame (chocaff.scene.environment: y up, the centre column looking
@@ -108,6 +105,8 @@ def appearance_materials(item: FrameMesh, name: str) -> tuple[dict[str, np.ndarr
     """The arm's per-frame look (`chocaff.scene.skin.ArmLook`) for the worker (pure): per face corner the colour
     (a CORNER colour attribute) and UV, per face its group (the material slot), one Principled material per group
     whose base colour is the group's texture times the corner colour, exactly the raster path's product."""
+    from chocaff.scene.materials import DIELECTRIC_IOR
+
     look = item.appearance
     assert look is not None
     arrays = {f"{name}_cuv": np.asarray(look.corner_uv, np.float32).reshape(-1, 2),

@@ -39,6 +39,9 @@ CERAMIC_MAX_ROUGHNESS = 0.3  # glazed
 CARDBOARD_MIN_ROUGHNESS = 0.8
 METAL_MIN_METALLIC = 0.8
 SKIN_ROUGHNESS = 0.65
+#: The raster shader's Fresnel at normal incidence for every opaque dielectric is 0.04, which is IOR 1.5: skin
+#: and cloth take it too, so both backends reflect the same share of the light (glass keeps its own IOR).
+DIELECTRIC_IOR = 1.5
 
 
 def material_params(material: Mapping[str, Any] | None) -> dict:
@@ -49,18 +52,20 @@ def material_params(material: Mapping[str, Any] | None) -> dict:
     rough = float(material.get("roughness", DEFAULT_ROUGHNESS))
     metal = float(material.get("metallic", 0.0))
     opacity = float(material.get("opacity", 1.0))
+    ior = float(material.get("ior", DIELECTRIC_IOR))
     if kind == "glass":
         opacity = (float(np.clip(GLASS_OPACITY_SCALE * opacity, *GLASS_OPACITY_RANGE)) if opacity < 1.0
                    else GLASS_OPAQUE_DEFAULT)
         return {"kind": kind, "base": base, "alpha": opacity, "roughness": min(rough, GLASS_MAX_ROUGHNESS),
-                "metallic": 0.0, "blend": True}
+                "metallic": 0.0, "blend": True, "ior": ior}
     if kind == "ceramic":
         rough = min(rough, CERAMIC_MAX_ROUGHNESS)
     elif kind == "cardboard":
         rough = max(rough, CARDBOARD_MIN_ROUGHNESS)
     elif kind == "metal":
         metal = max(metal, METAL_MIN_METALLIC)
-    return {"kind": kind, "base": base, "alpha": 1.0, "roughness": rough, "metallic": metal, "blend": opacity < 1.0}
+    return {"kind": kind, "base": base, "alpha": 1.0, "roughness": rough, "metallic": metal, "blend": opacity < 1.0,
+            "ior": ior}
 
 
 @functools.lru_cache(maxsize=256)
@@ -155,7 +160,7 @@ def scan_surface(mesh: trimesh.Trimesh, material: Mapping[str, Any] | None) -> S
     p = material_params(material)
     return Surface(kind=p["kind"], base_colour=(1.0, 1.0, 1.0), alpha=float(p["alpha"]),
                    roughness=float(p["roughness"]), metallic=float(p["metallic"]), blend=bool(p["blend"]),
-                   smooth=True, texture=maps["base_color"], ior=float((material or {}).get("ior", 1.5)),
+                   smooth=True, texture=maps["base_color"], ior=float(p["ior"]),
                    tint=(1.0, 1.0, 1.0), normal_texture=maps.get("normal"), roughness_texture=maps.get("roughness"))
 
 
@@ -184,14 +189,13 @@ def surface_of(key: str, mesh: trimesh.Trimesh, material: Mapping[str, Any] | No
     base = (1.0, 1.0, 1.0) if texture is not None else vec3(p["base"])
     return mesh, Surface(kind=p["kind"], base_colour=base, alpha=float(p["alpha"]), roughness=float(p["roughness"]),
                          metallic=float(p["metallic"]), blend=bool(p["blend"]), smooth=smooth, texture=texture,
-                         ior=float((material or {}).get("ior", 1.5)),
-                         tint=vec3(p["base"]))
+                         ior=float(p["ior"]), tint=vec3(p["base"]))
 
 
 def skin_surface(tone: Sequence[float]) -> Surface:
     """A flat skin tone (linear RGB): the arm without a per-frame look, and the resting second arm."""
     c = vec3(list(tone)[:3])
-    return Surface(kind="skin", base_colour=c, roughness=SKIN_ROUGHNESS, smooth=True, ior=1.5, tint=c)
+    return Surface(kind="skin", base_colour=c, roughness=SKIN_ROUGHNESS, smooth=True, ior=DIELECTRIC_IOR, tint=c)
 
 
 def surface_key(key: str, material: Mapping[str, Any] | None) -> str:
@@ -210,12 +214,12 @@ class SurfaceCache:
     material's canonical JSON is part of the cache key. At most `limit` surfaces are kept (oldest dropped)."""
 
     def __init__(self, limit: int = 256) -> None:
-        self._got: dict[tuple[str, str], tuple[trimesh.Trimesh, Surface]] = {}
+        self._got: dict[str, tuple[trimesh.Trimesh, Surface]] = {}
         self._limit = int(limit)
 
     def get(self, key: str, mesh: trimesh.Trimesh, material: Mapping[str, Any] | None
             ) -> tuple[trimesh.Trimesh, Surface]:
-        full = (key, surface_key(key, material))
+        full = surface_key(key, material)
         got = self._got.get(full)
         if got is None:
             while len(self._got) >= self._limit:
