@@ -208,8 +208,9 @@ def build_grasp_folder(
     unfitted: dict[str, dict[str, str]] = {}
     if keep_others and (out / TABLE_NAME).is_file():
         raw = read_json(out / TABLE_NAME, "grasp table")
-        rows = [r for r in raw.get("grasps", []) if int(r["object_id"]) not in set(ids)]
-        unfitted = {k: v for k, v in (raw.get("unfitted") or {}).items() if int(k) not in set(ids)}
+        rebuilt = set(ids)
+        rows = [r for r in raw.get("grasps", []) if int(r["object_id"]) not in rebuilt]
+        unfitted = {k: v for k, v in (raw.get("unfitted") or {}).items() if int(k) not in rebuilt}
     real = None
     for oid in ids:
         if oid < len(catalogue.SPECS):
