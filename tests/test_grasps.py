@@ -268,5 +268,13 @@ def test_build_grasps_command_reproduces_the_bundled_files(tmp_path):
     for gid in table:
         assert (out / "meshes" / f"{gid:04d}.glb").read_bytes() == (BUNDLED / "meshes" / f"{gid:04d}.glb").read_bytes()
         assert table[gid] == bundled[gid]
+    # --add fits the new object and keeps the others' rows and meshes as they were
+    first = (out / "meshes" / "0018.glb").read_bytes()
+    res = CliRunner().invoke(app, ["build-grasps", "--out", str(out), "--objects", "4", "--add"])
+    assert res.exit_code == 0, res.output
+    added = grasps.read_grasp_table(out)
+    assert sorted(added) == list(range(18, 30))
+    assert all(added[gid] == table[gid] for gid in table) and (out / "meshes" / "0018.glb").read_bytes() == first
+    assert all(added[gid] == bundled[gid] for gid in range(24, 30))
     res = CliRunner().invoke(app, ["build-grasps", "--out", str(out), "--objects", "50"])
     assert res.exit_code != 0
