@@ -32,11 +32,10 @@ def import_model(model: RealModel, obj: Path, out: Path) -> tuple[dict[str, Any]
     mesh.apply_transform(frame)  # faces keep their order, so the labels stay theirs
     meta = dict(lm.meta)
     meta["conversion"] = {**meta.get("conversion", {}), "library_frame": np.round(frame, 9).tolist()}
-    lm = LabelledMesh(mesh, lm.labels, lm.category, lm.object_id, lm.name, meta)
     meta["material"] = material_kind(meta.get("material"), model)
     meta["licence"] = {"licence": model.licence, "author": model.author, "source": model.source,
                        "library": f"sweethome3d-furniture: {model.library}.sh3f", "file": model.obj}
-    lm = LabelledMesh(lm.mesh, lm.labels, lm.category, model.object_id, model.name, meta)
+    lm = LabelledMesh(mesh, lm.labels, lm.category, model.object_id, model.name, meta)
     usd = out / file_name(model)
     files = write_labelled_usd(usd, lm, source_name=f"{model.library}.sh3f:{model.obj}", source_sha256=loaded.sha256,
                                method=method)
@@ -46,7 +45,6 @@ def import_model(model: RealModel, obj: Path, out: Path) -> tuple[dict[str, Any]
            "file": usd.name, "material": meta["material"], "faces": int(len(lm.mesh.faces)),
            "licence": model.licence, "author": model.author}
     return row, files
-
 
 
 def main(argv: list[str] | None = None) -> None:  # pragma: no cover - a maintainer's one-off
